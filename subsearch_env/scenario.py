@@ -1,0 +1,448 @@
+"""Scenario: every parameter of the model in one validated dataclass.
+
+A :class:`Scenario` is immutable. Build one from a preset name, a TOML file or keyword
+arguments; every field is checked in ``__post_init__`` and a bad value raises
+``ValueError`` naming the field, the value and the allowed range.
+
+Units are SI (m, s, kg, m/s); the local frame has x east, y north, z up with z = 0 at the
+sea surface (depths are negative z), origin at the grid's south-west corner. Time t = 0 is
+the loss of contact.
+
+Presets live as TOML files in ``subsearch_env/scenarios/``; ``list_scenarios()`` names them
+and ``load_scenario(name_or_path_or_scenario, **overrides)`` builds one. A TOML file holds
+the field names of this class as top-level keys, plus an optional ``base = "preset"`` key
+that starts from another preset. Unknown keys are errors, never silently ignored.
+
+Per-episode randomisation (the ``benchmark`` preset): when ``randomize`` is true,
+:meth:`Scenario.sample_episode` draws the concrete scenario of one episode from the
+``random_*`` ranges: last known position (uniform in a disc of radius
+``random_position_radius_m`` around ``initial_position_m``), mean current (speed uniform in
+``random_current_speed_ms``, heading uniform), initial horizontal velocity (speed uniform in
+``random_initial_speed_ms``, heading uniform) and buoyancy case (mass excess fraction
+f uniform in ``random_mass_excess``: m = (1 + f) · rho(z0) · V, so a small f settles near
+the start depth and drifts, a large f puts the neutral point below the seabed and sinks).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+BELIEF_MODES = ("poisson", "particle")
+DETECTION_MODELS = ("definite", "exponential")
+PROFILES = ("ionian",)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """All parameters of one search scenario (see the module docstring for units)."""
+
+    name: str = "custom"
+    description: str = ""
+
+    # --- grid (eq 1-3) -------------------------------------------------------------------
+    grid_shape: tuple[int, int] = (32, 32)
+    """Number of cells (nx east, ny north)."""
+    cell_size_m: float = 300.0
+    """G_s, side of a square cell (paper: about 300 m)."""
+
+    # --- time (eq 5-6) -------------------------------------------------------------------
+    t0_s: float = 1200.0
+    """t0: time from loss of contact to the first search (paper: 20 min)."""
+    step_s: float = 1800.0
+    """t_i: duration of one search interval = one environment step (paper: 30 min)."""
+    horizon_steps: int = 10
+    """n: number of search intervals before the episode is truncated (paper: 10)."""
+    drift_dt_s: float = 60.0
+    """Integration step of the drift model (implicit drag, stable for any value)."""
+
+    # --- submersible ---------------------------------------------------------------------
+    mass_kg: float | None = None
+    """Mass m. ``None``: derived from ``mass_excess`` as m = (1 + f) rho(z0) V."""
+    mass_excess: float = 0.0
+    """f, used when ``mass_kg`` is None: 0 is neutral at the start depth, f > 0 heavier
+    (settles deeper, or sinks to the seabed if the neutral point lies below it)."""
+    volume_m3: float = 10.1
+    """Displaced volume V (default: a Titan-class submersible, about 10 t); neutral where
+    rho(z) = m / V."""
+    drag_coefficient: float = 1.0
+    """C_d of the quadratic drag 0.5 rho C_d A |v_rel| v_rel."""
+    frontal_area_m2: float = 10.0
+    """Reference area A of the drag law."""
+    added_mass_coefficient: float = 0.5
+    """C_a: the effective mass is m + C_a rho V (0.5 for a sphere)."""
+    initial_position_m: tuple[float, float, float] = (4000.0, 3000.0, -1000.0)
+    """Last known position (x, y, z) in the local frame."""
+    initial_velocity_ms: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Velocity at loss of contact (u, v, w)."""
+
+    # --- ocean ---------------------------------------------------------------------------
+    mean_current_ms: tuple[float, float] = (0.0, 0.0)
+    """Uniform mean current (u east, v north)."""
+    perturbation_speed_ms: tuple[float, float] = (0.05, 0.30)
+    """Per-particle current perturbation: speed uniform in this range, heading uniform."""
+    perturbation_correlation_s: float = 0.0
+    """0: the perturbation is constant per particle (paper). > 0: it is an
+    Ornstein-Uhlenbeck process with this correlation time (same stationary spread)."""
+    diffusivity_m2s: float = 0.0
+    """Horizontal diffusivity K: random walk with sigma = sqrt(2 K t)."""
+    profile: str = "ionian"
+    """Temperature/salinity profile giving rho(z) through TEOS-10 (gsw)."""
+    latitude_deg: float = 38.0
+    """Latitude of the grid origin (gsw needs it for pressure and absolute salinity)."""
+    longitude_deg: float = 19.0
+    """Longitude of the grid origin."""
+    seabed_depth_m: float = 3000.0
+    """Depth of a flat seabed (positive metres below the surface)."""
+
+    # --- belief --------------------------------------------------------------------------
+    n_particles: int = 1000
+    """Monte Carlo particles (paper: 1,000); also the particle-filter size."""
+    belief_mode: str = "poisson"
+    """'poisson': the paper's Poisson grid prior (eq 4-5) with Bayes updates;
+    'particle': a particle filter (predict with the drift model, weight by non-detection)."""
+    poisson_mp: float = 0.2
+    """m_p of eq 5: lambda(t) = m_p + ln(t / t0)."""
+    resample_threshold: float = 0.5
+    """Resample the particle filter when ESS / N falls below this fraction."""
+
+    # --- detection and equipment ---------------------------------------------------------
+    detection_model: str = "definite"
+    """'definite' (q = 1, the paper) or 'exponential' (Koopman, q = 1 - exp(-W L / A))."""
+    equipment: tuple[str, ...] = ("sk150",)
+    """Catalog keys of the deployed platforms; the first one searches."""
+
+    # --- reward weights ------------------------------------------------------------------
+    detection_reward: float = 1.0
+    """Reward scale for a detection: detection_reward * (1 - elapsed / horizon)."""
+    cost_weight: float = 0.1
+    """Weight of the per-step equipment cost (eq 11's normalised cost per step)."""
+
+    # --- per-episode randomisation -------------------------------------------------------
+    randomize: bool = False
+    random_position_radius_m: float = 0.0
+    random_current_speed_ms: tuple[float, float] = (0.0, 0.0)
+    random_initial_speed_ms: tuple[float, float] = (0.0, 0.0)
+    random_mass_excess: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            coerce = _COERCE.get(f.name)
+            if coerce is not None:
+                object.__setattr__(self, f.name, coerce(f.name, getattr(self, f.name)))
+        _validate(self)
+
+    # ------------------------------------------------------------------------------------
+    @property
+    def extent_m(self) -> tuple[float, float]:
+        """Width and height of the grid in metres."""
+        return self.grid_shape[0] * self.cell_size_m, self.grid_shape[1] * self.cell_size_m
+
+    @property
+    def horizon_s(self) -> float:
+        """Time of the end of the last search interval, t0 + n t_i."""
+        return self.t0_s + self.horizon_steps * self.step_s
+
+    def replace(self, **overrides: Any) -> Scenario:
+        """A copy with some fields changed (validated again)."""
+        _check_keys(overrides, "override")
+        return dataclasses.replace(self, **overrides)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data view (lists for tuples) suitable for TOML/JSON."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if v is not None:
+                out[f.name] = list(v) if isinstance(v, tuple) else v
+        return out
+
+    def sample_episode(self, rng: np.random.Generator) -> Scenario:
+        """The concrete scenario of one episode; identity when ``randomize`` is false."""
+        if not self.randomize:
+            return self
+        r = self.random_position_radius_m * math.sqrt(rng.uniform())
+        a = rng.uniform(0.0, 2.0 * math.pi)
+        x0, y0, z0 = self.initial_position_m
+        cs = rng.uniform(*self.random_current_speed_ms)
+        ch = rng.uniform(0.0, 2.0 * math.pi)
+        vs = rng.uniform(*self.random_initial_speed_ms)
+        vh = rng.uniform(0.0, 2.0 * math.pi)
+        f = rng.uniform(*self.random_mass_excess)
+        return dataclasses.replace(
+            self,
+            randomize=False,
+            initial_position_m=(x0 + r * math.cos(a), y0 + r * math.sin(a), z0),
+            mean_current_ms=(cs * math.cos(ch), cs * math.sin(ch)),
+            initial_velocity_ms=(vs * math.cos(vh), vs * math.sin(vh), self.initial_velocity_ms[2]),
+            mass_kg=None,
+            mass_excess=f,
+        )
+
+
+# ---------------------------------------------------------------------------------------
+# coercion and validation
+# ---------------------------------------------------------------------------------------
+def _as_tuple(length: int, kind: type):
+    def coerce(name: str, value: Any) -> tuple:
+        if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
+            raise ValueError(f"{name}={value!r}: expected a sequence of {length} numbers")
+        if len(value) != length:
+            raise ValueError(f"{name}={value!r}: expected {length} values, got {len(value)}")
+        out = []
+        for v in value:
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                raise ValueError(f"{name}={value!r}: {v!r} is not a number")
+            if kind is int and float(v) != int(v):
+                raise ValueError(f"{name}={value!r}: {v!r} is not an integer")
+            out.append(kind(v))
+        return tuple(out)
+
+    return coerce
+
+
+def _as_names(name: str, value: Any) -> tuple[str, ...]:
+    if isinstance(value, str):
+        value = (value,)
+    if not value or not all(isinstance(v, str) for v in value):
+        raise ValueError(f"{name}={value!r}: expected a non-empty list of catalog keys")
+    return tuple(value)
+
+
+def _as_number(kind: type):
+    def coerce(name: str, value: Any):
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise ValueError(f"{name}={value!r}: expected a number")
+        if kind is int and float(value) != int(value):
+            raise ValueError(f"{name}={value!r}: expected an integer")
+        return kind(value)
+
+    return coerce
+
+
+def _as_str(name: str, value: Any) -> str:
+    if not isinstance(value, str):
+        raise ValueError(f"{name}={value!r}: expected a string")
+    return value
+
+
+def _as_bool(name: str, value: Any) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name}={value!r}: expected true or false")
+    return bool(value)
+
+
+def _optional(coerce):
+    def wrapped(name: str, value: Any):
+        return None if value is None else coerce(name, value)
+
+    return wrapped
+
+
+_COERCE = {
+    "name": _as_str,
+    "description": _as_str,
+    "profile": _as_str,
+    "belief_mode": _as_str,
+    "detection_model": _as_str,
+    "grid_shape": _as_tuple(2, int),
+    "initial_position_m": _as_tuple(3, float),
+    "initial_velocity_ms": _as_tuple(3, float),
+    "mean_current_ms": _as_tuple(2, float),
+    "perturbation_speed_ms": _as_tuple(2, float),
+    "random_current_speed_ms": _as_tuple(2, float),
+    "random_initial_speed_ms": _as_tuple(2, float),
+    "random_mass_excess": _as_tuple(2, float),
+    "equipment": _as_names,
+    "horizon_steps": _as_number(int),
+    "n_particles": _as_number(int),
+    "randomize": _as_bool,
+    "mass_kg": _optional(_as_number(float)),
+    **{
+        k: _as_number(float)
+        for k in (
+            "cell_size_m t0_s step_s drift_dt_s mass_excess volume_m3 drag_coefficient "
+            "frontal_area_m2 added_mass_coefficient perturbation_correlation_s "
+            "diffusivity_m2s latitude_deg longitude_deg seabed_depth_m poisson_mp "
+            "resample_threshold detection_reward cost_weight random_position_radius_m"
+        ).split()
+    },
+}
+
+
+def _in_range(name: str, value: float, lo: float, hi: float, *, lo_open=False, hi_open=False):
+    ok_lo = value > lo if lo_open else value >= lo
+    ok_hi = value < hi if hi_open else value <= hi
+    if not (math.isfinite(value) and ok_lo and ok_hi):
+        lb = "(" if lo_open else "["
+        rb = ")" if hi_open else "]"
+        raise ValueError(f"{name}={value!r} is outside the allowed range {lb}{lo}, {hi}{rb}")
+
+
+def _choice(name: str, value: str, allowed: tuple[str, ...]):
+    if value not in allowed:
+        raise ValueError(f"{name}={value!r} is not one of {list(allowed)}")
+
+
+def _ordered_pair(name: str, pair: tuple[float, float], lo: float, hi: float):
+    for v in pair:
+        _in_range(name, v, lo, hi)
+    if pair[0] > pair[1]:
+        raise ValueError(f"{name}={list(pair)}: the lower bound exceeds the upper bound")
+
+
+_INF = math.inf
+
+
+def _validate(s: Scenario) -> None:
+    for i, n in enumerate(s.grid_shape):
+        _in_range(f"grid_shape[{i}]", n, 1, 4096)
+    _in_range("cell_size_m", s.cell_size_m, 0.0, 1e6, lo_open=True)
+    _in_range("t0_s", s.t0_s, 0.0, 1e7, lo_open=True)
+    _in_range("step_s", s.step_s, 0.0, 1e6, lo_open=True)
+    _in_range("horizon_steps", s.horizon_steps, 1, 100_000)
+    _in_range("drift_dt_s", s.drift_dt_s, 0.0, s.step_s, lo_open=True)
+    if s.mass_kg is not None:
+        _in_range("mass_kg", s.mass_kg, 0.0, 1e9, lo_open=True)
+    _in_range("mass_excess", s.mass_excess, -0.5, 0.5)
+    _in_range("volume_m3", s.volume_m3, 0.0, 1e7, lo_open=True)
+    _in_range("drag_coefficient", s.drag_coefficient, 0.0, 100.0, lo_open=True)
+    _in_range("frontal_area_m2", s.frontal_area_m2, 0.0, 1e6, lo_open=True)
+    _in_range("added_mass_coefficient", s.added_mass_coefficient, 0.0, 10.0)
+    width, height = s.extent_m
+    x, y, z = s.initial_position_m
+    _in_range("initial_position_m[0]", x, 0.0, width)
+    _in_range("initial_position_m[1]", y, 0.0, height)
+    _in_range("initial_position_m[2]", z, -s.seabed_depth_m, 0.0)
+    for i, v in enumerate(s.initial_velocity_ms):
+        _in_range(f"initial_velocity_ms[{i}]", v, -20.0, 20.0)
+    for i, v in enumerate(s.mean_current_ms):
+        _in_range(f"mean_current_ms[{i}]", v, -5.0, 5.0)
+    _ordered_pair("perturbation_speed_ms", s.perturbation_speed_ms, 0.0, 5.0)
+    _in_range("perturbation_correlation_s", s.perturbation_correlation_s, 0.0, 1e9)
+    _in_range("diffusivity_m2s", s.diffusivity_m2s, 0.0, 1e4)
+    _choice("profile", s.profile, PROFILES)
+    _in_range("latitude_deg", s.latitude_deg, -90.0, 90.0)
+    _in_range("longitude_deg", s.longitude_deg, -180.0, 360.0)
+    _in_range("seabed_depth_m", s.seabed_depth_m, 0.0, 11_000.0, lo_open=True)
+    _in_range("n_particles", s.n_particles, 1, 10_000_000)
+    _choice("belief_mode", s.belief_mode, BELIEF_MODES)
+    _in_range("poisson_mp", s.poisson_mp, 0.0, 100.0, lo_open=True)
+    _in_range("resample_threshold", s.resample_threshold, 0.0, 1.0)
+    _choice("detection_model", s.detection_model, DETECTION_MODELS)
+    _in_range("detection_reward", s.detection_reward, 0.0, 1e6)
+    _in_range("cost_weight", s.cost_weight, 0.0, 1e6)
+    _in_range("random_position_radius_m", s.random_position_radius_m, 0.0, max(width, height))
+    _ordered_pair("random_current_speed_ms", s.random_current_speed_ms, 0.0, 5.0)
+    _ordered_pair("random_initial_speed_ms", s.random_initial_speed_ms, 0.0, 20.0)
+    _ordered_pair("random_mass_excess", s.random_mass_excess, -0.5, 0.5)
+    _check_equipment(s.equipment)
+
+
+def _check_equipment(keys: tuple[str, ...]) -> None:
+    try:
+        from .sensors import load_catalog
+    except ImportError:  # sensors module not built yet
+        return
+    catalog = load_catalog()
+    for k in keys:
+        if k not in catalog:
+            raise ValueError(f"equipment={list(keys)!r}: {k!r} is not one of {sorted(catalog)}")
+    if not catalog[keys[0]].sensor:
+        searchers = sorted(k for k, e in catalog.items() if e.sensor)
+        raise ValueError(f"equipment[0]={keys[0]!r} cannot search; sensors are {searchers}")
+
+
+_FIELD_NAMES = frozenset(f.name for f in fields(Scenario))
+
+
+def _check_keys(mapping: Mapping[str, Any], what: str, source: str = "") -> None:
+    unknown = sorted(set(mapping) - _FIELD_NAMES)
+    if unknown:
+        where = f" in {source}" if source else ""
+        raise ValueError(
+            f"unknown scenario {what}{where}: {unknown}; valid fields are {sorted(_FIELD_NAMES)}"
+        )
+
+
+# ---------------------------------------------------------------------------------------
+# presets and TOML
+# ---------------------------------------------------------------------------------------
+def _preset_dir():
+    return resources.files("subsearch_env") / "scenarios"
+
+
+def list_scenarios() -> list[str]:
+    """Names of the bundled presets."""
+    names = (p.name for p in _preset_dir().iterdir())
+    return sorted(n[: -len(".toml")] for n in names if n.endswith(".toml"))
+
+
+def _read_toml(path: Path | Any, label: str) -> dict[str, Any]:
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{label}: malformed TOML: {exc}") from None
+    except OSError as exc:
+        raise ValueError(f"{label}: cannot read scenario file: {exc}") from None
+
+
+def _from_table(table: dict[str, Any], label: str, depth: int = 0) -> Scenario:
+    table = dict(table)
+    base = table.pop("base", None)
+    _check_keys(table, "key", label)
+    if base is None:
+        start = Scenario()
+    else:
+        if depth > 8:
+            raise ValueError(f"{label}: 'base' chain is too deep (a cycle?)")
+        start = _load_named(str(base), depth + 1)
+    try:
+        return dataclasses.replace(start, **table)
+    except ValueError as exc:
+        raise ValueError(f"{label}: {exc}") from None
+
+
+def _load_named(name: str, depth: int = 0) -> Scenario:
+    path = _preset_dir() / f"{name}.toml"
+    if not path.is_file():
+        raise ValueError(f"scenario={name!r} is not a preset; presets are {list_scenarios()}")
+    return _from_table(_read_toml(path, f"preset {name!r}"), f"preset {name!r}", depth)
+
+
+def load_scenario(scenario: str | Path | Scenario | None = None, **overrides: Any) -> Scenario:
+    """Build a scenario from a preset name, a TOML path or a Scenario, plus keyword overrides.
+
+    ``None`` means the RL default, ``"benchmark"``. A string ending in ``.toml`` (or any
+    existing path) is read as a file; any other string is a preset name.
+    """
+    if scenario is None:
+        scenario = "benchmark"
+    if isinstance(scenario, Scenario):
+        base = scenario
+    elif isinstance(scenario, Path) or (
+        isinstance(scenario, str) and (scenario.endswith(".toml") or Path(scenario).is_file())
+    ):
+        path = Path(scenario)
+        base = _from_table(_read_toml(path, str(path)), str(path))
+    elif isinstance(scenario, str):
+        base = _load_named(scenario)
+    else:
+        raise ValueError(
+            f"scenario={scenario!r}: expected a preset name, a path to a TOML file or a Scenario"
+        )
+    return base.replace(**overrides) if overrides else base
