@@ -235,7 +235,8 @@ def load_catalog(path: str | os.PathLike[str] | None = None) -> dict[str, Equipm
     """
     if path is None:
         label = _PACKAGED_NAME
-        raw = resources.files("subsearch_env").joinpath("data", "equipment.toml").read_bytes()
+        resource = resources.files("subsearch_env").joinpath("data").joinpath("equipment.toml")
+        raw = resource.read_bytes()
     else:
         label = os.fspath(path)
         with open(path, "rb") as fh:
@@ -267,9 +268,7 @@ def load_catalog(path: str | os.PathLike[str] | None = None) -> dict[str, Equipm
 # --------------------------------------------------------------------------- detection
 
 
-def _checked(
-    name: str, value: ArrayLike, *, positive: bool
-) -> NDArray[np.float64]:
+def _checked(name: str, value: ArrayLike, *, positive: bool) -> NDArray[np.float64]:
     """``value`` as a float array, finite and >= 0 (or > 0); else ValueError naming it."""
     allowed = "(0, inf)" if positive else "[0, inf)"
     try:
