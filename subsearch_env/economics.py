@@ -58,6 +58,7 @@ __all__ = [
     "CostBenefit",
     "cost_benefit",
     "economics_table",
+    "normalised_costs",
     "entropy_weights",
 ]
 
@@ -141,6 +142,32 @@ class CostBenefit:
     printed_cer: float | None
 
 
+def _normalised(group: list[Equipment], function: str) -> NDArray[np.float64]:
+    """C_i = C_total(i) / sum of C_total over the group (eq 11)."""
+    totals = np.array([eq.total_cost_usd for eq in group], dtype=np.float64)
+    free = [eq.key for eq, t in zip(group, totals, strict=True) if t <= 0]
+    if free:
+        raise ValueError(
+            f"{function} group: total cost C1 + C2 is 0 for {free}, so CER = E/C is infinite"
+        )
+    return totals / np.sum(totals)
+
+
+def normalised_costs(catalog: Mapping[str, Equipment] | None = None) -> dict[str, float]:
+    """Eq 11's normalised cost C_i of every entry, within its own function group.
+
+    The environments charge each deployed platform ``cost_weight * C_i`` per search step.
+    """
+    cat = load_catalog() if catalog is None else catalog
+    out: dict[str, float] = {}
+    for function in FUNCTIONS:
+        group = [eq for eq in cat.values() if eq.function == function]
+        if group:
+            costs = _normalised(group, function).tolist()
+            out.update(zip((eq.key for eq in group), costs, strict=True))
+    return out
+
+
 def _group(
     catalog: Mapping[str, Equipment] | None, function: str
 ) -> tuple[list[Equipment], NDArray[np.float64], list[CostBenefit]]:
@@ -157,14 +184,8 @@ def _group(
     except ValueError as exc:
         raise ValueError(f"{function} group ({len(group)} entries): {exc}") from exc
 
-    totals = np.array([eq.total_cost_usd for eq in group], dtype=np.float64)
-    free = [eq.key for eq, t in zip(group, totals, strict=True) if t <= 0]
-    if free:
-        raise ValueError(
-            f"{function} group: total cost C1 + C2 is 0 for {free}, so CER = E/C is infinite"
-        )
+    cost = _normalised(group, function)  # eq 11
     benefit = p @ weights  # eq 11 / 13
-    cost = totals / np.sum(totals)  # eq 11
     cer = benefit / cost  # eq 12
     results = [
         CostBenefit(

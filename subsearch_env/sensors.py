@@ -51,6 +51,7 @@ without sweep width, ...) raises ``ValueError`` naming the file, the entry and t
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import re
@@ -234,13 +235,20 @@ def load_catalog(path: str | os.PathLike[str] | None = None) -> dict[str, Equipm
             the file, the entry and the problem.
     """
     if path is None:
-        label = _PACKAGED_NAME
-        resource = resources.files("subsearch_env").joinpath("data").joinpath("equipment.toml")
-        raw = resource.read_bytes()
-    else:
-        label = os.fspath(path)
-        with open(path, "rb") as fh:
-            raw = fh.read()
+        return dict(_packaged_catalog())  # parsed once: scenarios validate against it often
+    label = os.fspath(path)
+    with open(path, "rb") as fh:
+        raw = fh.read()
+    return _parse_catalog(raw, label)
+
+
+@functools.lru_cache(maxsize=1)
+def _packaged_catalog() -> dict[str, Equipment]:
+    resource = resources.files("subsearch_env").joinpath("data").joinpath("equipment.toml")
+    return _parse_catalog(resource.read_bytes(), _PACKAGED_NAME)
+
+
+def _parse_catalog(raw: bytes, label: str) -> dict[str, Equipment]:
     try:
         doc = tomllib.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
