@@ -1,0 +1,153 @@
+"""Speed of the drift kernel: particle-steps per second, and the ratio to a plain kernel.
+
+    python benchmarks/drift_speed.py [--particles 10000] [--hours 8] [--dt 60] [--repeats 3]
+
+Times :meth:`subsearch_env.drift.DriftModel.advance` on 10,000 particles for 8 simulated
+hours at dt = 60 s (480 sub-steps), and, in the same run, a straightforward numpy kernel
+written below: the same equations, the same implicit step and the same random draws, but
+written plainly on (n, 3) arrays with fresh temporaries and ``np.interp`` for the density.
+It prints both rates, their ratio, and the largest position difference between the two
+(a check that they integrate the same physics). Cases: the paper's (constant perturbation,
+no diffusion) and one with every random process on (OU perturbation and diffusion).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+
+from subsearch_env.drift import GRAVITY_MS2, NEWTON_ITERATIONS, DriftModel, DriftState
+from subsearch_env.scenario import load_scenario
+
+
+def reference_advance(
+    model: DriftModel, st: DriftState, duration_s: float, rng: np.random.Generator, dt: float
+) -> DriftState:
+    """Plain, unoptimised kernel: physically the same as ``DriftModel.advance``."""
+    sc = model.scenario
+    dens = model.density
+    depth_tab = dens.depth_table_m
+    pos, vel, pert = st.position, st.velocity, st.perturbation
+    tau, big_k = sc.perturbation_correlation_s, sc.diffusivity_m2s
+    for h in model.substeps(duration_s, dt):
+        if st.resting.all():
+            st.time_s += h
+            continue
+        if tau > 0:
+            noise = rng.standard_normal((2, len(st))).T
+            pert[:] = (
+                pert * math.exp(-h / tau)
+                + model.perturbation_std_ms * math.sqrt(1 - math.exp(-2 * h / tau)) * noise
+            )
+        water = st.current + pert
+        depth = -pos[:, 2]
+        rho = np.interp(depth, depth_tab, dens.rho_table)
+        cell = np.clip(np.floor(depth / dens.dz_m), 0, dens.rho_table.size - 1).astype(int)
+        drho_ddepth = dens.drho_table[cell] / dens.dz_m
+        m_eff = st.mass + st.added_mass_coefficient * rho * st.volume
+        a_z = GRAVITY_MS2 * (rho * st.volume - st.mass) / m_eff
+        k = st.drag_area * rho / m_eff
+        omega2 = GRAVITY_MS2 * st.volume * drho_ddepth / m_eff
+        c = h * k
+        beta = h * h * omega2
+        w = vel - np.column_stack([water, np.zeros(len(st))])
+        w[:, 2] += h * a_z
+        wh = np.sqrt(w[:, 0] ** 2 + w[:, 1] ** 2)
+        wz = np.abs(w[:, 2])
+        s_h = 2 * wh / (1 + np.sqrt(1 + 4 * c * wh))
+        s_z = 2 * wz / (1 + beta + np.sqrt((1 + beta) ** 2 + 4 * c * wz))
+        s = np.maximum(s_h, s_z)
+        for _ in range(NEWTON_ITERATIONS):
+            q1 = 1 / (1 + c * s)
+            q2 = 1 / (1 + beta + c * s)
+            r = np.sqrt(wh**2 * q1**2 + wz**2 * q2**2)
+            dr = c * (wh**2 * q1**3 + wz**2 * q2**3) / np.maximum(r, 1e-300)
+            s = s - (s - r) / (1 + dr)
+        q1 = 1 / (1 + c * s)
+        q2 = 1 / (1 + beta + c * s)
+        new = np.empty_like(vel)
+        new[:, 0] = w[:, 0] * q1 + water[:, 0]
+        new[:, 1] = w[:, 1] * q1 + water[:, 1]
+        new[:, 2] = w[:, 2] * q2
+        new[st.resting] = 0.0
+        vel[:] = new
+        pos += h * vel
+        if big_k > 0:
+            step = math.sqrt(2 * big_k * h) * rng.standard_normal((2, len(st))).T
+            step[st.resting] = 0.0
+            pos[:, :2] += step
+        st.time_s += h
+        surf = pos[:, 2] >= 0
+        pos[surf, 2] = 0.0
+        vel[surf, 2] = np.minimum(vel[surf, 2], 0.0)
+        bottom = -model.seabed.depth_at(pos[:, 0], pos[:, 1])
+        hit = (pos[:, 2] <= bottom) & ~st.resting
+        st.resting[hit] = True
+        vel[hit] = 0.0
+        pos[hit, 2] = bottom[hit]
+    return st
+
+
+def _time(fn, repeats: int) -> float:
+    best = math.inf
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--particles", type=int, default=10_000)
+    ap.add_argument("--hours", type=float, default=8.0)
+    ap.add_argument("--dt", type=float, default=60.0)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    n, duration = args.particles, args.hours * 3600.0
+    cases = {
+        "paper-neutral (constant perturbation, K = 0)": load_scenario("paper-neutral"),
+        "paper-neutral + OU (tau 1 h) + K = 0.1 m^2/s": load_scenario(
+            "paper-neutral", perturbation_correlation_s=3600.0, diffusivity_m2s=0.1
+        ),
+        "paper-sinking (all rest after ~46 min)": load_scenario("paper-sinking"),
+    }
+    steps = len(DriftModel(load_scenario("paper-neutral")).substeps(duration, args.dt))
+    print(
+        f"{n} particles, {args.hours:g} h at dt = {args.dt:g} s ({steps} sub-steps); "
+        f"best of {args.repeats}"
+    )
+    for label, scen in cases.items():
+        model = DriftModel(scen)
+        start = model.initial_state(n, np.random.default_rng(0))
+        fast = start.copy()
+        ref = start.copy()
+
+        def run_fast(model=model, start=start, out=fast) -> None:
+            st = start.copy()
+            model.advance(st, duration, np.random.default_rng(1), dt_s=args.dt)
+            out.put(slice(None), st)
+
+        def run_ref(model=model, start=start, out=ref) -> None:
+            st = start.copy()
+            reference_advance(model, st, duration, np.random.default_rng(1), args.dt)
+            out.put(slice(None), st)
+
+        t_fast = _time(run_fast, args.repeats)
+        t_ref = _time(run_ref, args.repeats)
+        rate_fast = n * steps / t_fast
+        rate_ref = n * steps / t_ref
+        diff = float(np.abs(fast.position - ref.position).max())
+        print(
+            f"  {label}\n    kernel    {rate_fast / 1e6:7.1f} M particle-steps/s "
+            f"({t_fast:.3f} s)\n    reference {rate_ref / 1e6:7.1f} M particle-steps/s "
+            f"({t_ref:.3f} s)\n    ratio     {rate_fast / rate_ref:7.2f}x   "
+            f"max |position difference| {diff:.2e} m"
+        )
+
+
+if __name__ == "__main__":
+    main()

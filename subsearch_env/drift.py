@@ -1,0 +1,660 @@
+"""Vectorised Monte Carlo of an unpowered submersible (paper §3.1, §4.2).
+
+Each particle is one possible vehicle. Its equation of motion (z up, SI units) is
+
+    (m + C_a rho V) dv/dt = (rho(z) V - m) g z_hat - 1/2 rho C_d A |v - u_w| (v - u_w)
+    dx/dt = v
+
+with m the mass [kg], V the displaced volume [m^3], rho(z) the in-situ density [kg/m^3]
+(:class:`~subsearch_env.ocean.DensityProfile`), C_a the added-mass coefficient, C_d A the
+drag coefficient times the reference area [m^2], g = 9.81 m/s^2, and u_w the horizontal water
+velocity: the particle's mean current + the model's current field (if any) + the particle's
+current perturbation. On top, a horizontal random walk x += sqrt(2 K dt) N(0, 1) per step and
+component (the OpenDrift convention: a pure-diffusion run spreads as sigma = sqrt(2 K t)).
+The pressure-gradient force of an accelerating current is neglected (the perturbation
+changes over hours, the drag relaxes the relative velocity in about a minute).
+
+Buoyancy and density stratification make both of the paper's cases fall out: where
+rho(z) = m / V lies above the seabed, the particle settles there and drifts with the water;
+otherwise it sinks and rests on the seabed (z clamped to the bottom, velocity zero, flagged
+``resting``, no further motion).
+
+**Perturbation.** Speed uniform in ``perturbation_speed_ms``, heading uniform. Constant per
+particle when ``perturbation_correlation_s == 0`` (the paper); otherwise each component is an
+Ornstein-Uhlenbeck process with correlation time tau and the same stationary variance
+sigma^2 = E[speed^2] / 2 = (a^2 + a b + b^2) / 6 for speeds in [a, b], advanced exactly:
+p <- p exp(-dt/tau) + sigma sqrt(1 - exp(-2 dt/tau)) N(0, 1). (It starts from the paper's
+uniform-speed distribution and relaxes to a Gaussian of the same variance.)
+
+**Integration** (per sub-step dt; stable for any dt, including 1800 s). With
+k = 1/2 rho C_d A / m_eff, m_eff = m + C_a rho V, a_z = g (rho V - m) / m_eff and
+omega^2 = -d a_z/dz = g V (d rho / d depth) / m_eff, all at the particle's depth, the
+relative velocity r = v - u_w (u_w at the new time) is advanced by backward Euler with the
+buoyancy linearised about z_n:
+
+    D r' + dt k |r'| r' = r + dt a_z z_hat,   D = diag(1, 1, 1 + dt^2 omega^2)
+
+which is solved exactly in direction and by Newton for the scalar |r'| (two iterations,
+monotone from a lower bound that is exact for purely horizontal or purely vertical motion);
+then v' = r' + u_w and x' = x + dt v'. Drag and the buoyancy oscillation are thus both
+treated implicitly: the terminal sinking speed, the neutral depth rho(z) = m/V and the
+water-following drift are fixed points at any dt.
+
+**Randomness.** All draws come from the ``numpy.random.Generator`` passed in. Per sub-step:
+2n normals for the OU perturbation (if tau > 0), then 2n for diffusion (if K > 0); sub-steps
+in which every particle rests are skipped without draws. Same generator state => bit-identical
+results.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .ocean import Current, DensityProfile, Seabed, density_profile, resolved_mass_kg
+from .scenario import Scenario, load_scenario
+
+GRAVITY_MS2 = 9.81
+"""Gravitational acceleration g [m/s^2] (the value the paper-sinking preset assumes)."""
+
+NEWTON_ITERATIONS = 2
+"""Newton iterations for |r'| in the implicit step. From the lower bound the iterates increase
+monotonically to the root; two leave a relative error < 2e-4 over c, beta in [1e-4, 1e4]."""
+
+_TINY = 1e-300
+
+
+# ---------------------------------------------------------------------------------------
+# state
+# ---------------------------------------------------------------------------------------
+_VEC_FIELDS = {"position": 3, "velocity": 3, "perturbation": 2, "current": 2}
+_SCALAR_FIELDS = ("mass", "volume", "added_mass_coefficient", "drag_area", "time_s")
+
+
+@dataclass
+class DriftState:
+    """The state of n particles, possibly from different episodes (arrays, SI units).
+
+    ========================  ======  ========  ==============================================
+    field                     shape   dtype     meaning
+    ========================  ======  ========  ==============================================
+    position                  (n, 3)  float64   x east, y north, z up [m]
+    velocity                  (n, 3)  float64   [m/s]
+    perturbation              (n, 2)  float64   current perturbation (u, v) [m/s]
+    current                   (n, 2)  float64   the particle's mean current (u, v) [m/s]
+    mass                      (n,)    float64   m [kg]
+    volume                    (n,)    float64   V [m^3]
+    added_mass_coefficient    (n,)    float64   C_a (effective mass m + C_a rho V)
+    drag_area                 (n,)    float64   1/2 C_d A [m^2] (drag 1/2 rho C_d A |r| r)
+    resting                   (n,)    bool      on the seabed, motionless
+    time_s                    (n,)    float64   time since loss of contact [s]
+    ========================  ======  ========  ==============================================
+
+    The per-particle physical parameters let states of different episodes (different
+    start, current, mass; see :meth:`Scenario.sample_episode`) be stacked with
+    :meth:`concatenate` and advanced in one call; ``time_s`` is per particle for the same
+    reason. Arrays are coerced to C-contiguous copies of the dtypes above.
+    """
+
+    position: np.ndarray
+    velocity: np.ndarray
+    perturbation: np.ndarray
+    current: np.ndarray
+    mass: np.ndarray
+    volume: np.ndarray
+    added_mass_coefficient: np.ndarray
+    drag_area: np.ndarray
+    resting: np.ndarray
+    time_s: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = np.shape(self.position)[0] if np.ndim(self.position) == 2 else -1
+        for name, width in _VEC_FIELDS.items():
+            a = np.array(getattr(self, name), dtype=np.float64, order="C")
+            if a.shape != (n, width):
+                raise ValueError(
+                    f"{name}: expected shape (n, {width}) with n = len(position), got {a.shape}"
+                )
+            setattr(self, name, a)
+        for name in _SCALAR_FIELDS:
+            a = np.array(getattr(self, name), dtype=np.float64)
+            if a.shape != (n,):
+                raise ValueError(f"{name}: expected shape ({n},), got {a.shape}")
+            setattr(self, name, a)
+        r = np.array(self.resting, dtype=bool)
+        if r.shape != (n,):
+            raise ValueError(f"resting: expected shape ({n},), got {r.shape}")
+        self.resting = r
+
+    def __len__(self) -> int:
+        return self.position.shape[0]
+
+    @property
+    def n(self) -> int:
+        """Number of particles."""
+        return self.position.shape[0]
+
+    def _fields(self) -> dict[str, np.ndarray]:
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+    def copy(self) -> DriftState:
+        """A deep copy."""
+        return DriftState(**{k: v.copy() for k, v in self._fields().items()})
+
+    def take(self, idx: np.ndarray | slice | Sequence[int]) -> DriftState:
+        """A new state of the particles ``idx`` (integer indices, boolean mask or slice)."""
+        if isinstance(idx, (numbers.Integral, np.integer)):
+            idx = [int(idx)]
+        return DriftState(**{k: np.array(v[idx]) for k, v in self._fields().items()})
+
+    def put(self, idx: np.ndarray | slice | Sequence[int], other: DriftState) -> None:
+        """Replace the particles ``idx`` of this state by ``other``'s, in place."""
+        count = np.arange(len(self))[idx].size
+        if count != len(other):
+            raise ValueError(f"idx selects {count} particles but other has {len(other)}")
+        for k, v in self._fields().items():
+            v[idx] = getattr(other, k)
+
+    @classmethod
+    def concatenate(cls, states: Sequence[DriftState]) -> DriftState:
+        """Stack states (e.g. of several episodes) along the particle axis."""
+        states = list(states)
+        if not states:
+            raise ValueError("states: expected at least one DriftState, got none")
+        names = [f.name for f in dataclasses.fields(cls)]
+        return cls(**{k: np.concatenate([getattr(s, k) for s in states]) for k in names})
+
+
+@dataclass(frozen=True)
+class Trajectories:
+    """Particle snapshots at ``times_s`` (T,): positions/velocities (T, n, 3), resting (T, n).
+
+    ``scenario`` is the concrete scenario simulated (the sampled episode if the input
+    scenario was randomised).
+    """
+
+    times_s: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    resting: np.ndarray
+    scenario: Scenario | None = None
+
+
+# ---------------------------------------------------------------------------------------
+# model
+# ---------------------------------------------------------------------------------------
+_OCEAN_FIELDS = (
+    "profile",
+    "latitude_deg",
+    "longitude_deg",
+    "perturbation_speed_ms",
+    "perturbation_correlation_s",
+    "diffusivity_m2s",
+)
+
+
+class DriftModel:
+    """The shared ocean of a drift simulation and the integrator.
+
+    Parameters
+    ----------
+    scenario:
+        Supplies the ocean: density profile (``profile``, latitude, longitude), the
+        perturbation statistics, the diffusivity K, the sub-step ``drift_dt_s`` and, unless
+        ``seabed`` is given, the flat seabed depth. Also the default vehicle for
+        :meth:`initial_state`.
+    current:
+        Optional extra current field (:class:`~subsearch_env.ocean.Current`) *added* to each
+        particle's own mean current (``state.current``, from its episode's
+        ``mean_current_ms``). ``None``: no field, the per-particle mean currents alone.
+    seabed:
+        A :class:`~subsearch_env.ocean.Seabed` (flat) or
+        :class:`~subsearch_env.ocean.BathymetrySeabed`; default flat at
+        ``scenario.seabed_depth_m``.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario | str,
+        current: Current | None = None,
+        seabed: Seabed | None = None,
+    ) -> None:
+        scenario = load_scenario(scenario) if not isinstance(scenario, Scenario) else scenario
+        if current is not None and not isinstance(current, Current):
+            raise ValueError(
+                f"current={current!r}: expected an object with velocity() and "
+                "is_uniform (the ocean.Current protocol) or None"
+            )
+        if seabed is not None and not isinstance(seabed, Seabed):
+            raise ValueError(f"seabed={seabed!r}: expected an ocean.Seabed or None")
+        self.scenario = scenario
+        self.density: DensityProfile = density_profile(scenario)
+        self.current = current
+        self._default_seabed = seabed is None
+        self.seabed = Seabed.from_scenario(scenario) if seabed is None else seabed
+        if self.seabed.max_depth_m > self.density.max_depth_m:
+            raise ValueError(
+                f"seabed: deepest point {self.seabed.max_depth_m} m is below the "
+                f"density table ({self.density.max_depth_m} m)"
+            )
+        a, b = scenario.perturbation_speed_ms
+        self.perturbation_std_ms = math.sqrt((a * a + a * b + b * b) / 6.0)
+        """Stationary std of each perturbation component [m/s] (the OU target)."""
+
+    # ------------------------------------------------------------------------------------
+    def initial_state(
+        self, n: int, rng: np.random.Generator, scenario: Scenario | None = None
+    ) -> DriftState:
+        """n particles at the scenario's last known position and velocity, t = 0.
+
+        ``scenario`` (default: the model's) supplies the vehicle and its initial condition:
+        position, velocity, mass (:func:`~subsearch_env.ocean.resolved_mass_kg`), volume,
+        drag, added mass and mean current. Its ocean fields (profile, latitude, longitude,
+        perturbation statistics, diffusivity and, for the default seabed, seabed depth) must
+        equal the model's. Draws n uniform speeds then n uniform headings from ``rng``.
+        A start on or below the seabed starts resting on it.
+        """
+        _check_int("n", n, 1, 10_000_000)
+        _check_rng(rng)
+        s = self.scenario if scenario is None else scenario
+        if not isinstance(s, Scenario):
+            raise ValueError(f"scenario={s!r}: expected a Scenario or None")
+        if s.randomize:
+            raise ValueError(
+                "scenario.randomize=True: pass a concrete episode "
+                "(Scenario.sample_episode(rng)), not the randomised template"
+            )
+        self._check_same_ocean(s)
+        x0, y0, z0 = s.initial_position_m
+        pos = np.empty((n, 3))
+        pos[:] = (x0, y0, z0)
+        vel = np.empty((n, 3))
+        vel[:] = s.initial_velocity_ms
+        speed = rng.uniform(*s.perturbation_speed_ms, size=n)
+        heading = rng.uniform(0.0, 2.0 * math.pi, size=n)
+        pert = np.stack([speed * np.cos(heading), speed * np.sin(heading)], axis=1)
+        cur = np.empty((n, 2))
+        cur[:] = s.mean_current_ms
+        bottom = float(self.seabed.depth_at(np.array([x0]), np.array([y0]))[0])
+        resting = np.full(n, z0 <= -bottom)
+        if resting[0]:
+            pos[:, 2] = -bottom
+            vel[:] = 0.0
+        return DriftState(
+            position=pos,
+            velocity=vel,
+            perturbation=pert,
+            current=cur,
+            mass=np.full(n, resolved_mass_kg(s)),
+            volume=np.full(n, s.volume_m3),
+            added_mass_coefficient=np.full(n, s.added_mass_coefficient),
+            drag_area=np.full(n, 0.5 * s.drag_coefficient * s.frontal_area_m2),
+            resting=resting,
+            time_s=np.zeros(n),
+        )
+
+    def _check_same_ocean(self, s: Scenario) -> None:
+        names = _OCEAN_FIELDS + (("seabed_depth_m",) if self._default_seabed else ())
+        for name in names:
+            if getattr(s, name) != getattr(self.scenario, name):
+                raise ValueError(
+                    f"scenario.{name}={getattr(s, name)!r} differs from the model's "
+                    f"{getattr(self.scenario, name)!r}: build a DriftModel for that ocean"
+                )
+
+    # ------------------------------------------------------------------------------------
+    def substeps(self, duration_s: float, dt_s: float | None = None) -> list[float]:
+        """The sub-step lengths covering ``duration_s``: dt, ..., dt, remainder (0 < r <= dt)."""
+        duration_s = _check_float("duration_s", duration_s, 0.0, 1e9)
+        dt = (
+            self.scenario.drift_dt_s
+            if dt_s is None
+            else _check_float("dt_s", dt_s, 0.0, 1e6, lo_open=True)
+        )
+        if duration_s == 0.0:
+            return []
+        n = max(1, math.ceil(duration_s / dt - 1e-9))
+        last = duration_s - (n - 1) * dt
+        return [dt] * (n - 1) + [last]
+
+    def advance(
+        self,
+        state: DriftState,
+        duration_s: float,
+        rng: np.random.Generator,
+        dt_s: float | None = None,
+    ) -> DriftState:
+        """Integrate ``state`` over ``duration_s`` [s] in place and return it.
+
+        Sub-steps of ``dt_s`` (default ``scenario.drift_dt_s``), the last one shortened so the
+        total is exact.
+        """
+        if not isinstance(state, DriftState):
+            raise ValueError(f"state={type(state).__name__}: expected a DriftState")
+        _check_rng(rng)
+        self._run(state, self.substeps(duration_s, dt_s), rng)
+        return state
+
+    # ------------------------------------------------------------------------------------
+    def _run(self, st: DriftState, dts: Sequence[float], rng: np.random.Generator) -> None:
+        """The kernel: advance ``st`` in place through the sub-steps ``dts``.
+
+        Works on structure-of-arrays copies (3, n) so every hot operation is contiguous, in
+        preallocated buffers with ``out=``; writes back at the end.
+        """
+        n = len(st)
+        if n == 0 or not dts:
+            if dts:
+                st.time_s += math.fsum(dts)
+            return
+        sc = self.scenario
+        tab, dtab = self.density.rho_table, self.density.drho_table
+        inv_dz = 1.0 / self.density.dz_m
+        i_max = float(tab.size - 1)
+        big_k = sc.diffusivity_m2s
+        tau = sc.perturbation_correlation_s
+        ou = tau > 0.0
+        field = self.current
+        field_const = field is not None and field.is_uniform
+        flat = self.seabed.is_flat
+        bottom = -self.seabed.depth_m  # z of a flat seabed
+
+        X = np.ascontiguousarray(st.position.T)  # (3, n) work copies
+        V = np.ascontiguousarray(st.velocity.T)
+        P = np.ascontiguousarray(st.perturbation.T)
+        C = np.ascontiguousarray(st.current.T)
+        x, y, z = X
+        vz = V[2]
+        resting = st.resting  # updated in place
+        act = (~resting).astype(np.float64)
+        n_active = int(act.sum())
+        any_rest = n_active < n
+        m = st.mass
+        gV = GRAVITY_MS2 * st.volume
+        gm = GRAVITY_MS2 * m
+        caV = st.added_mass_coefficient * st.volume
+        hcda = st.drag_area
+
+        def buf() -> np.ndarray:
+            return np.empty(n)
+
+        f, fl, rho, drho, tmp, inv, az, c, beta, opb = (buf() for _ in range(10))
+        wz, h2, z2, wn, s, t, q1, q2, a1, a2, rr = (buf() for _ in range(11))
+        ib = np.empty(n, dtype=np.intp)
+        gb = np.empty(n, dtype=bool)
+        U = np.empty((2, n))  # water velocity
+        WH = np.empty((2, n))  # horizontal relative velocity
+        noise = np.empty((2, n))
+        DX = np.empty((3, n))
+
+        def water(time_s: np.ndarray) -> None:
+            np.add(C, P, out=U)
+            if field is not None:
+                np.add(U, field.velocity(X.T, time_s).T, out=U)
+
+        if field_const:
+            C = C + field.velocity(X.T[:1], st.time_s[:1]).T  # fold the constant field in
+            field = None
+        water(st.time_s)
+
+        for dt in dts:
+            if n_active == 0:  # everything rests on the seabed
+                st.time_s += dt
+                continue
+            if ou:
+                e = math.exp(-dt / tau)
+                rng.standard_normal(out=noise)
+                noise *= self.perturbation_std_ms * math.sqrt(-math.expm1(-2.0 * dt / tau))
+                P *= e
+                P += noise
+            if ou or field is not None:
+                water(st.time_s + dt)
+
+            # rho and d rho / d depth by table index arithmetic (depth = -z)
+            np.multiply(z, -inv_dz, out=f)
+            np.clip(f, 0.0, i_max, out=f)
+            np.floor(f, out=fl)
+            np.copyto(ib, fl, casting="unsafe")
+            f -= fl
+            np.take(tab, ib, out=rho, mode="clip")
+            np.take(dtab, ib, out=drho, mode="clip")
+            np.multiply(f, drho, out=tmp)
+            rho += tmp
+            # 1/m_eff, dt a_z, c = dt k, beta = dt^2 omega^2
+            np.multiply(caV, rho, out=inv)
+            inv += m
+            np.reciprocal(inv, out=inv)
+            np.multiply(rho, gV, out=az)
+            az -= gm
+            az *= inv
+            az *= dt
+            np.multiply(rho, hcda, out=c)
+            c *= inv
+            c *= dt
+            np.multiply(drho, gV, out=beta)
+            beta *= inv
+            beta *= dt * dt * inv_dz
+            np.add(beta, 1.0, out=opb)
+            # right-hand side w = r + dt a_z z_hat, and |w|
+            np.subtract(V[:2], U, out=WH)
+            np.add(vz, az, out=wz)
+            np.multiply(WH[0], WH[0], out=h2)
+            np.multiply(WH[1], WH[1], out=tmp)
+            h2 += tmp
+            np.multiply(wz, wz, out=z2)
+            # start from the lower bound max(s_h, s_z) of |r'|, the exact solutions for a purely
+            # horizontal w (s (1 + c s) = |w_h|) and a purely vertical w (s (1 + beta + c s) =
+            # |w_z|): s = 2 w / (a + sqrt(a^2 + 4 c w)) for s (a + c s) = w
+            np.sqrt(h2, out=wn)
+            np.multiply(c, wn, out=s)
+            s *= 4.0
+            s += 1.0
+            np.sqrt(s, out=s)
+            s += 1.0
+            np.divide(wn, s, out=s)
+            np.abs(wz, out=wn)
+            np.multiply(c, wn, out=t)
+            t *= 4.0
+            np.multiply(opb, opb, out=tmp)
+            t += tmp
+            np.sqrt(t, out=t)
+            t += opb
+            np.divide(wn, t, out=t)
+            np.maximum(s, t, out=s)
+            s *= 2.0
+            # Newton on G(s) = s - sqrt(h2 q1^2 + z2 q2^2), q1 = 1/(1+cs), q2 = 1/(1+beta+cs)
+            for it in range(NEWTON_ITERATIONS + 1):
+                np.multiply(c, s, out=t)
+                np.add(t, 1.0, out=q1)
+                np.reciprocal(q1, out=q1)
+                np.add(t, opb, out=q2)
+                np.reciprocal(q2, out=q2)
+                if it == NEWTON_ITERATIONS:
+                    break
+                np.multiply(q1, q1, out=a1)
+                a1 *= h2
+                np.multiply(q2, q2, out=a2)
+                a2 *= z2
+                np.add(a1, a2, out=rr)
+                np.sqrt(rr, out=rr)
+                a1 *= q1
+                a2 *= q2
+                a1 += a2
+                a1 *= c  # R G'(s) = R + c (h2 q1^3 + z2 q2^3)
+                a1 += rr
+                a1 += _TINY
+                np.subtract(s, rr, out=t)
+                t *= rr
+                t /= a1
+                s -= t
+            # r' = (w_h q1, w_z q2); v' = r' + u_w
+            np.multiply(WH, q1, out=V[:2])
+            V[:2] += U
+            np.multiply(wz, q2, out=vz)
+            if any_rest:
+                V *= act
+            # x' = x + dt v' (+ diffusion)
+            np.multiply(V, dt, out=DX)
+            X += DX
+            if big_k > 0.0:
+                rng.standard_normal(out=noise)
+                noise *= math.sqrt(2.0 * big_k * dt)
+                if any_rest:
+                    noise *= act
+                X[:2] += noise
+            st.time_s += dt
+
+            # the surface is a lid
+            if z.max() > 0.0:
+                np.greater_equal(z, 0.0, out=gb)
+                np.minimum(z, 0.0, out=z)
+                np.minimum(vz, 0.0, out=vz, where=gb)
+            # seabed: rest where reached
+            floor_z = bottom if flat else -self.seabed.depth_at(x, y)
+            np.less_equal(z, floor_z, out=gb)
+            if any_rest:
+                gb &= ~resting
+            if gb.any():
+                resting |= gb
+                act[gb] = 0.0
+                V[:, gb] = 0.0
+                z[gb] = bottom if flat else floor_z[gb]
+                n_active = int(n - resting.sum())
+                any_rest = True
+
+        st.position[:] = X.T
+        st.velocity[:] = V.T
+        st.perturbation[:] = P.T
+
+
+# ---------------------------------------------------------------------------------------
+# one-call simulation
+# ---------------------------------------------------------------------------------------
+def default_output_times(scenario: Scenario, duration_s: float) -> np.ndarray:
+    """0, then the search-interval boundaries t0 + k t_i (eq 6) up to ``duration_s``, and
+    ``duration_s`` itself if it is not one of them."""
+    k_max = math.floor((duration_s - scenario.t0_s) / scenario.step_s + 1e-9)
+    times = [0.0] + [scenario.t0_s + k * scenario.step_s for k in range(k_max + 1)]
+    times = [t for t in times if t <= duration_s]
+    if times[-1] < duration_s:
+        times.append(duration_s)
+    return np.array(times)
+
+
+def simulate(
+    scenario: Scenario | str,
+    n_particles: int | None = None,
+    duration_s: float | None = None,
+    seed: int = 0,
+    output_times_s: Sequence[float] | np.ndarray | None = None,
+    progress: bool = False,
+) -> Trajectories:
+    """Monte Carlo drift of ``n_particles`` vehicles from the scenario's last known position.
+
+    Parameters
+    ----------
+    scenario:
+        A Scenario, preset name or TOML path. A randomised scenario first draws its episode
+        (:meth:`Scenario.sample_episode`) from the same generator.
+    n_particles:
+        Default ``scenario.n_particles``.
+    duration_s:
+        Simulated time [s]; default the last output time if ``output_times_s`` is given,
+        else ``scenario.horizon_s`` (t0 + n t_i).
+    seed:
+        Seed of the one ``np.random.default_rng(seed)`` every draw comes from: the same seed
+        gives bit-identical trajectories, also across processes.
+    output_times_s:
+        Nondecreasing snapshot times in [0, duration_s]; default
+        :func:`default_output_times` (0, t0, t0 + t_i, ..., the end). The sub-steps restart
+        at each output time (each interval is covered exactly).
+    progress:
+        Show a tqdm bar over simulated time.
+    """
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
+    if not isinstance(seed, (numbers.Integral, np.integer)) or isinstance(seed, bool) or seed < 0:
+        raise ValueError(f"seed={seed!r}: expected an integer >= 0")
+    if not isinstance(progress, (bool, np.bool_)):
+        raise ValueError(f"progress={progress!r}: expected true or false")
+    n = scenario.n_particles if n_particles is None else n_particles
+    _check_int("n_particles", n, 1, 10_000_000)
+    if output_times_s is not None:
+        times = np.asarray(output_times_s, dtype=float)
+        if times.ndim != 1 or times.size == 0 or not np.all(np.isfinite(times)):
+            raise ValueError(
+                f"output_times_s={output_times_s!r}: expected a non-empty 1-D array of finite times"
+            )
+        if times[0] < 0.0 or np.any(np.diff(times) < 0.0):
+            raise ValueError(f"output_times_s={times.tolist()}: must be >= 0 and nondecreasing")
+    if duration_s is None:
+        duration_s = float(times[-1]) if output_times_s is not None else scenario.horizon_s
+    duration_s = _check_float("duration_s", duration_s, 0.0, 1e9)
+    if output_times_s is None:
+        times = default_output_times(scenario, duration_s)
+    elif times[-1] > duration_s:
+        raise ValueError(
+            f"output_times_s: last time {times[-1]} exceeds duration_s="
+            f"{duration_s}; allowed range [0, duration_s]"
+        )
+
+    rng = np.random.default_rng(int(seed))
+    episode = scenario.sample_episode(rng)
+    model = DriftModel(episode)
+    state = model.initial_state(n, rng)
+    T = times.size
+    pos = np.empty((T, n, 3))
+    vel = np.empty((T, n, 3))
+    rest = np.empty((T, n), dtype=bool)
+
+    from tqdm.auto import tqdm
+
+    now = 0.0
+    chunk = 64  # sub-steps between progress-bar updates (results do not depend on it)
+    with tqdm(total=duration_s, unit="s", disable=not progress, desc="drift") as bar:
+        for k, t_out in enumerate(times):
+            dts = model.substeps(float(t_out) - now)
+            for i in range(0, len(dts), chunk):
+                model._run(state, dts[i : i + chunk], rng)
+                bar.update(math.fsum(dts[i : i + chunk]))
+            now = float(t_out)
+            pos[k] = state.position
+            vel[k] = state.velocity
+            rest[k] = state.resting
+    return Trajectories(times, pos, vel, rest, episode)
+
+
+# ---------------------------------------------------------------------------------------
+# argument checks
+# ---------------------------------------------------------------------------------------
+def _check_int(name: str, value, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (numbers.Integral, np.integer)):
+        raise ValueError(f"{name}={value!r}: expected an integer in the allowed range [{lo}, {hi}]")
+    if not lo <= value <= hi:
+        raise ValueError(f"{name}={value!r} is outside the allowed range [{lo}, {hi}]")
+    return int(value)
+
+
+def _check_float(name: str, value, lo: float, hi: float, *, lo_open: bool = False) -> float:
+    lb = "(" if lo_open else "["
+    if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.floating, np.integer)):
+        raise ValueError(
+            f"{name}={value!r}: expected a number in the allowed range {lb}{lo}, {hi}]"
+        )
+    v = float(value)
+    ok_lo = v > lo if lo_open else v >= lo
+    if not (math.isfinite(v) and ok_lo and v <= hi):
+        raise ValueError(f"{name}={value!r} is outside the allowed range {lb}{lo}, {hi}]")
+    return v
+
+
+def _check_rng(rng) -> None:
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(
+            f"rng={rng!r}: expected a numpy.random.Generator (np.random.default_rng(seed))"
+        )
