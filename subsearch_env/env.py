@@ -1,0 +1,222 @@
+"""Gymnasium environment: one sonar searching for a lost submersible."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from .core import ACTION_MODES, SearchCore
+from .render import render_frame, show_frame
+from .scenario import Scenario, load_scenario
+from .spaces import (
+    action_space,
+    check_actions,
+    elapsed_fraction,
+    normalised_positions,
+    observation_space,
+)
+
+
+def build_core(scenario, n_envs: int, n_sonars: int, kwargs: dict[str, Any]) -> SearchCore:
+    """Split env keyword arguments into core options and scenario overrides."""
+    core_keys = ("action_mode", "reward_mode", "travel_cost", "equipment", "n_targets")
+    core_kw = {k: kwargs.pop(k) for k in core_keys if k in kwargs}
+    scn = load_scenario(scenario, **kwargs)
+    return SearchCore(scn, n_envs=n_envs, n_sonars=n_sonars, **core_kw)
+
+
+def info_arrays(core: SearchCore, sonar: int = 0) -> dict[str, np.ndarray]:
+    """The documented ``info`` of every environment (leading axis B), seen from ``sonar``."""
+    info = {
+        "elapsed_s": core.time_s.copy(),
+        "step": core.steps.copy(),
+        "prob_success": core.prob_success.copy(),
+        "cost": core.cost[:, sonar].copy(),
+        "detected": core.found.all(axis=1),
+        "n_found": core.found.sum(axis=1),
+        "off_grid": core.off_grid[:, sonar].copy(),
+        "target_cell": core.target_cell.copy() if core.n_targets > 1 else core.target_cell[:, 0],
+    }
+    if core.action_mode == "move":
+        info["action_mask"] = core.action_masks(sonar)
+    return info
+
+
+def env_info(core: SearchCore, b: int, sonar: int = 0) -> dict[str, Any]:
+    """``info`` of environment ``b`` with Python scalars (the single-environment form)."""
+    return {
+        k: (v[b].item() if v.ndim == 1 else v[b].copy())
+        for k, v in info_arrays(core, sonar).items()
+    }
+
+
+class SubSearchEnv(gym.Env):
+    """
+    ## Description
+
+    A lost, unpowered submersible drifts in the sea; one sonar platform searches a grid of
+    cells for it. The target's path is one Monte Carlo draw of the drift model (gravity,
+    buoyancy with rho(z) from TEOS-10, quadratic drag, added mass, current and its random
+    perturbation), placed before any action; the searcher sees only a Bayesian belief over
+    the grid: the paper's time-varying Poisson prior (eq 4-5) with Bayes updates, or a
+    particle filter driven by the same drift model (``belief_mode`` of the scenario). Each
+    step is one search interval t_i (eq 6): the sonar moves and sweeps a cell; the target is
+    found if it is in that cell with the sweep's detection probability q.
+
+    ## Action Space
+
+    ``action_mode="move"`` (default): ``Discrete(9)``.
+
+    | Num | Action                       |
+    |-----|------------------------------|
+    | 0   | stay and search this cell    |
+    | 1   | move north (+y) and search   |
+    | 2   | move north-east              |
+    | 3   | move east (+x)               |
+    | 4   | move south-east              |
+    | 5   | move south (-y)              |
+    | 6   | move south-west              |
+    | 7   | move west (-x)               |
+    | 8   | move north-west              |
+
+    A move off the grid leaves the sonar in its cell, which it searches again;
+    ``info["off_grid"]`` is then true and ``info["action_mask"]`` marks the moves that stay
+    on the grid (for masked policies).
+
+    ``action_mode="cell"``: ``Discrete(nx * ny)``, the flat cell label N_g = ix + nx * iy
+    (eq 1) to search next. With ``travel_cost=True`` (default) the transit from the current
+    cell at the platform's catalog speed is added to the step's duration.
+
+    ## Observation Space
+
+    ``Dict`` of float32 arrays:
+
+    | Key        | Shape    | Min | Max | Meaning                                             |
+    |------------|----------|-----|-----|-----------------------------------------------------|
+    | `belief`   | (nx*ny,) | 0   | 1   | probability of the target in each cell (sums to 1)  |
+    | `position` | (2,)     | 0   | 1   | sonar cell centre (x / width, y / height)           |
+    | `time`     | (1,)     | 0   | 1   | fraction of the search window elapsed               |
+
+    ``belief`` is indexed by the flat cell label N_g = ix + nx * iy (eq 1), the same labels
+    as ``cell`` actions; ``belief.reshape(ny, nx)[iy, ix]`` is cell (ix, iy), rows from the
+    south. (Flat because SB3's policies take 1-D vectors or images.)
+
+    ## Rewards
+
+    Finding the target pays ``detection_reward * (1 - (t - t0) / (horizon - t0))``: more
+    the earlier. Every step costs ``cost_weight * C_i * duration / t_i`` with C_i the
+    platform's normalised cost (eq 11). ``reward_mode="expected"`` replaces the detection
+    indicator by its probability under the belief (belief mass swept times q): the same
+    expectation for a calibrated belief, with far less variance. Evaluation should score
+    the true event (``info["detected"]``).
+
+    ## Starting State
+
+    At t = t0 (the first search, eq 6) the sonar is in the cell of the last known position;
+    the belief is the prior at t0. Randomised scenarios (``benchmark``) draw the last known
+    position, current, initial velocity and buoyancy case per episode.
+
+    ## Episode End
+
+    Terminated when the target is found. Truncated when the time reaches the horizon
+    t0 + n t_i (a sweep that would end after it finds nothing); the registered
+    ``max_episode_steps`` is the benchmark's n and acts as an extra cap.
+
+    ## Info
+
+    ``elapsed_s`` (time since loss of contact), ``step``, ``prob_success`` (cumulative
+    probability of detection under the belief), ``cost`` (so far), ``detected``,
+    ``n_found``, ``off_grid``, ``action_mask`` (``move`` mode), and ``target_cell``, the
+    true cell of the target (-1 when off the grid): for evaluation only, never observed.
+
+    ## Arguments
+
+    | Argument       | Default       | Meaning                                              |
+    |----------------|---------------|------------------------------------------------------|
+    | `scenario`     | `"benchmark"` | preset name, path to a TOML file, or a `Scenario`    |
+    | `action_mode`  | `"move"`      | `"move"` or `"cell"`                                 |
+    | `reward_mode`  | `"sparse"`    | `"sparse"` or `"expected"`                           |
+    | `travel_cost`  | `True`        | charge transit time in `cell` mode                   |
+    | `equipment`    | scenario's    | catalog key of the sonar's platform (list of one)    |
+    | `render_mode`  | `None`        | `"rgb_array"` or `"human"`                           |
+    | `**overrides`  |               | any `Scenario` field, e.g. `belief_mode="particle"`  |
+
+    ```python
+    import gymnasium as gym
+    env = gym.make("subsearch_env:subsearch/SubSearch-v0", scenario="paper-drift")
+    ```
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 4}
+
+    def __init__(
+        self,
+        scenario: str | Scenario | None = None,
+        *,
+        render_mode: str | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode={render_mode!r} is not one of {self.metadata['render_modes']}"
+            )
+        if kwargs.get("action_mode", "move") not in ACTION_MODES:
+            raise ValueError(f"action_mode={kwargs['action_mode']!r} is not one of {ACTION_MODES}")
+        self.core = build_core(scenario, 1, 1, dict(kwargs))
+        self.scenario = self.core.scenario
+        self.render_mode = render_mode
+        self.observation_space = observation_space(self.core)
+        self.action_space = action_space(self.core)
+        self._seeded = False
+
+    def _obs(self) -> dict[str, np.ndarray]:
+        c = self.core
+        return {
+            "belief": c.belief[0].astype(np.float32),
+            "position": normalised_positions(c)[0, 0],
+            "time": elapsed_fraction(c)[0],
+        }
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None or not self._seeded:
+            self.core.seed(0, int(self.np_random.integers(2**63)))
+            self._seeded = True
+        self.core.reset([0])
+        if self.render_mode == "human":
+            self.render()
+        return self._obs(), env_info(self.core, 0)
+
+    def step(self, action):
+        if self.core.episodes[0] is None:
+            raise RuntimeError("call reset() before step()")
+        a = check_actions(action, self.core.n_actions, ())
+        rewards, terminated, truncated, _ = self.core.step(a.reshape(1, 1))
+        if self.render_mode == "human":
+            self.render()
+        return (
+            self._obs(),
+            float(rewards[0, 0]),
+            bool(terminated[0]),
+            bool(truncated[0]),
+            env_info(self.core, 0),
+        )
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode=...")
+            return None
+        frame = render_frame(self.core, 0)
+        if self.render_mode == "human":
+            show_frame(frame, self.metadata["render_fps"])
+            return None
+        return frame
+
+    def close(self) -> None:
+        pass

@@ -1,0 +1,62 @@
+"""Observation and action spaces shared by the three environment faces, and their checks."""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+
+from .core import SearchCore
+
+
+def observation_space(core: SearchCore, n_positions: int | None = None) -> spaces.Dict:
+    """The observation of one environment (one agent in the multi-sonar case).
+
+    ``belief``: (ny * nx,) probability of each cell under the belief, indexed by the flat
+    label N_g = ix + nx * iy of eq 1 (``reshape(ny, nx)`` gives rows from the south; flat,
+    because SB3's policies take 1-D vectors or images);
+    ``position``: the sonar's cell centre, normalised to [0, 1] as (x, y); with
+    ``n_positions`` the (n, 2) positions of all sonars, the observer's first;
+    ``time``: fraction of the search window elapsed, (t - t0) / (horizon - t0).
+    """
+    shape = (2,) if n_positions is None else (n_positions, 2)
+    return spaces.Dict(
+        {
+            "belief": spaces.Box(0.0, 1.0, (core.n_cells,), np.float32),
+            "position": spaces.Box(0.0, 1.0, shape, np.float32),
+            "time": spaces.Box(0.0, 1.0, (1,), np.float32),
+        }
+    )
+
+
+def action_space(core: SearchCore) -> spaces.Discrete:
+    return spaces.Discrete(core.n_actions)
+
+
+def normalised_positions(core: SearchCore) -> np.ndarray:
+    """(B, K, 2) float32 cell-centre positions in [0, 1]."""
+    iy, ix = np.divmod(core.sonar_cell, core.nx)
+    out = np.empty(core.sonar_cell.shape + (2,), dtype=np.float32)
+    out[..., 0] = (ix + 0.5) / core.nx
+    out[..., 1] = (iy + 0.5) / core.ny
+    return out
+
+
+def elapsed_fraction(core: SearchCore) -> np.ndarray:
+    """(B, 1) float32 fraction of the search window elapsed, clipped to [0, 1]."""
+    s = core.scenario
+    frac = (core.time_s - s.t0_s) / (s.horizon_s - s.t0_s)
+    return np.clip(frac, 0.0, 1.0).astype(np.float32)[:, None]
+
+
+def check_actions(actions, n_actions: int, shape: tuple[int, ...]) -> np.ndarray:
+    """Validate a batch of discrete actions; a clear ValueError instead of a wrong index."""
+    arr = np.asarray(actions)
+    if arr.dtype.kind not in "iu":
+        raise ValueError(
+            f"action={actions!r}: expected integer action(s), got dtype {arr.dtype}"
+        )
+    if arr.shape != shape:
+        raise ValueError(f"action={actions!r}: expected shape {shape}, got {arr.shape}")
+    if arr.size and (arr.min() < 0 or arr.max() >= n_actions):
+        raise ValueError(f"action={actions!r} is outside the allowed range [0, {n_actions - 1}]")
+    return arr.astype(np.int64, copy=False)
