@@ -201,7 +201,7 @@ def plot_drift(
 
     fig = Figure(figsize=(13.0, 10.5), layout="constrained")
     fig.suptitle(
-        f"Monte Carlo drift: scenario '{scenario.name}', {n:,} particles, {hours:g} h",
+        f"Monte Carlo drift: scenario '{scenario.name}', {n:,} particles, {hours:.4g} h",
         fontsize=13,
     )
     ax3d = fig.add_subplot(2, 2, 1, projection="3d")
@@ -236,7 +236,7 @@ def plot_drift(
     ax3d.set_xlabel("x east (km)")
     ax3d.set_ylabel("y north (km)")
     ax3d.set_zlabel("z (km)", labelpad=12)
-    ax3d.set_title(f"(a) {k} of {n:,} trajectories, {hours:g} h")
+    ax3d.set_title(f"(a) {k} of {n:,} trajectories, {hours:.4g} h")
     ax3d.legend(loc="upper left", fontsize=8)
 
     # ---- (b), (c): trajectory points, coloured by time -----------------------------------
@@ -343,7 +343,7 @@ def plot_drift(
     ax_d.set_ylabel("y north (km)")
     rest_txt = "" if np.isnan(frac_rest) else f", {frac_rest:.0%} on seabed"
     ax_d.set_title(
-        f"(d) final positions at {hours:g} h, {g:g} m cells\n"
+        f"(d) final positions at {hours:.4g} h, {g:g} m cells\n"
         f"{inside / n:.1%} inside the grid{rest_txt}",
         fontsize=10,
     )

@@ -335,7 +335,7 @@ def format_summary(summary: dict[str, Any], scenario: Any, seed: int, dt_s: floa
         f"Monte Carlo drift, scenario '{scenario.name}'"
         + (f": {scenario.description}" if scenario.description else ""),
         f"  particles              {summary['particles']:,} (seed {seed})",
-        f"  duration               {hours:g} h ({summary['n_times']} recorded times, about every "
+        f"  duration               {hours:.4g} h ({summary['n_times']} recorded times, about every "
         f"{interval / 60:.3g} min; integration step {dt_s:g} s)",
         f"  last known position    ({x0:.3f}, {y0:.3f}, {z0:.3f}) km",
         f"  mean final position    ({mx:.3f}, {my:.3f}, {mz:.3f}) km, "
