@@ -797,6 +797,11 @@ class ParticleBelief:
         if rng is not None:
             self.maybe_resample(rng)
 
+    def positions_changed(self) -> None:
+        """Tell the filter that the state's positions were moved in place from outside
+        (e.g. by a caller that drifts sub-batches for different durations)."""
+        self._flat_labels = None
+
     def ess(self) -> Any:
         """Effective sample size 1 / sum(w^2) (0 if depleted): float, or (B,)."""
         s2 = np.einsum("bn,bn->b", self._w, self._w)
@@ -804,14 +809,20 @@ class ParticleBelief:
         np.divide(1.0, s2, out=e, where=s2 > 0)
         return e if self.batched else float(e[0])
 
-    def maybe_resample(self, rng: np.random.Generator) -> Any:
+    def maybe_resample(self, rng: np.random.Generator | Sequence[np.random.Generator]) -> Any:
         """Systematic resampling of every environment with ESS / n < resample_threshold
-        (depleted ones excluded). Returns which were resampled (bool, or (B,) bool)."""
+        (depleted ones excluded). Returns which were resampled (bool, or (B,) bool).
+
+        ``rng``: one generator, or one per batch row (so that each environment's draws come
+        from its own stream whatever the batch around it)."""
         ess = np.atleast_1d(self.ess())
         rows = np.flatnonzero((ess > 0) & (ess < self.resample_threshold * self.n_particles))
         if rows.size:
             n = self.n_particles
-            idx = systematic_resample(self._w[rows], rng)
+            if isinstance(rng, np.random.Generator):
+                idx = systematic_resample(self._w[rows], rng)
+            else:
+                idx = np.stack([systematic_resample(self._w[r], rng[r]) for r in rows])
             full = np.arange(self.batch_size * n, dtype=np.int64).reshape(self.batch_size, n)
             full[rows] = idx + (rows * n)[:, None]
             self._take(full.reshape(-1))

@@ -30,7 +30,8 @@ class Episode:
 
     Attributes:
         scenario: the concrete (sampled) scenario of the episode.
-        times_s: (n_times,) sample times of the trajectories, from 0 (loss of contact).
+        times_s: (n_times,) sample times of the trajectories: 0 (loss of contact), then
+            the search-interval boundaries t0 + k t_i, k = 0..n (eq 6).
         targets_xy: (n_targets, n_times, 2) true horizontal positions of the targets.
         forecast_xy: (n_times, 2) drift forecast without perturbation (Poisson centre).
         belief_rng: stream for the belief (particle filter initial cloud and noise).
@@ -66,8 +67,8 @@ class EpisodeSource:
         self.drift = drift
         self.n_targets = n_targets
         self.max_batch = max_batch
-        n_times = int(np.ceil(scenario.horizon_s / scenario.drift_dt_s)) + 1
-        self.times_s = np.arange(n_times) * scenario.drift_dt_s
+        k = np.arange(scenario.horizon_steps + 1)
+        self.times_s = np.concatenate([[0.0], scenario.t0_s + scenario.step_s * k])
         self._stochastic = scenario.diffusivity_m2s > 0 or scenario.perturbation_correlation_s > 0
         self._entropy = 0
         self._next = 0
@@ -108,9 +109,8 @@ class EpisodeSource:
         noise_rng = target_rngs[0]
         xy = np.empty((len(self.times_s), len(state.position), 2))
         xy[0] = state.position[:, :2]
-        dt = self.scenario.drift_dt_s
-        for k in range(1, len(self.times_s)):
-            self.drift.advance(state, dt, noise_rng, dt_s=dt)
+        for k, gap in enumerate(np.diff(self.times_s), start=1):
+            self.drift.advance(state, float(gap), noise_rng)  # sub-steps of drift_dt_s
             xy[k] = state.position[:, :2]
         per = self.n_targets + 1
         episodes = []
