@@ -23,8 +23,8 @@ One step of environment b, at time t (the observation's time):
    t' reaches the horizon t0 + n t_i (a sweep that would end after it finds nothing).
 
 When every step lasts exactly t_i (``move`` mode, or ``cell`` mode without travel cost) the
-step times are known at reset, so the targets' cells and the Poisson priors of the whole
-episode are computed then, in one batched call, and a step only looks them up.
+step times are known at reset, so the targets' cells and the Poisson centres of the whole
+episode are computed then and a step only looks them up.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ import numpy as np
 from .belief import ParticleBelief, PoissonBelief, poisson_lambda, poisson_prior
 from .drift import DriftModel, DriftState
 from .economics import normalised_costs
-from .episodes import Episode, EpisodeSource
+from .episodes import Episode, EpisodeBank
 from .grid import MOVES, Grid
 from .scenario import Scenario
 from .sensors import detection_probability, load_catalog
@@ -102,10 +102,10 @@ class SearchCore:
         self._setup_moves()
 
         self.drift = DriftModel(s)
-        self.sources = [EpisodeSource(s, self.drift, T) for _ in range(B)]
+        self.bank = EpisodeBank(s, self.drift, T, n_streams=B)
         self.episodes: list[Episode | None] = [None] * B
         self.particle = s.belief_mode == "particle"
-        self._times = self.sources[0].times_s
+        self._times = self.bank.times_s
 
         # Per-environment state.
         self.time_s = np.zeros(B)
@@ -134,7 +134,8 @@ class SearchCore:
             self.poisson = PoissonBelief(self.grid, s.t0_s, s.poisson_mp, batch_size=B)
             self._forecast = np.zeros((B, len(self._times), 2))
             if self.fixed_time:
-                self._prior_seq = np.zeros((B, H + 1, C))
+                self._centre_seq = np.zeros((B, H + 1, 2), dtype=np.int64)  # (ix, iy)
+                self._lam_seq = poisson_lambda(self._times[1:], s.t0_s, s.poisson_mp)
 
     # ------------------------------------------------------------------ setup
     def _setup_platforms(self, equipment) -> None:
@@ -175,14 +176,14 @@ class SearchCore:
     # ------------------------------------------------------------------ reset
     def seed(self, env: int, entropy: int) -> None:
         """Restart the episode stream of environment ``env``."""
-        self.sources[env].seed(entropy)
+        self.bank.seed(env, entropy)
 
     def reset(self, envs) -> None:
         """Start the next episode of each environment in ``envs``."""
         s = self.scenario
         envs = np.atleast_1d(np.asarray(envs, dtype=np.int64))
         for b in envs:
-            ep = self.sources[b].next()
+            ep = self.bank.next(int(b))
             self.episodes[b] = ep
             self._targets_xy[b] = ep.targets_xy
             x0, y0, _ = ep.scenario.initial_position_m
@@ -224,17 +225,13 @@ class SearchCore:
         self.pf._w[self._pf_rows[b]] = 1.0 / self.n_particles
 
     def _precompute(self, envs: np.ndarray) -> None:
-        """Step-aligned target cells and Poisson priors of the new episodes."""
-        s, H = self.scenario, self.horizon
-        t = self._times[1:]  # t0 + k t_i, k = 0..n
-        xy = self._targets_xy[envs, :, 1:]  # (E, T, H+1, 2)
+        """Step-aligned target cells and Poisson centres of the new episodes."""
+        xy = self._targets_xy[envs, :, 1:]  # at t0 + k t_i, k = 0..n  # (E, T, H+1, 2)
         self._target_seq[envs] = self._cells_or_off(xy).transpose(0, 2, 1)
         if not self.particle:
-            c = self._forecast[envs, 1:].reshape(-1, 2)
-            cx, cy = self.grid.nearest_cell(c[:, 0], c[:, 1])
-            lam = np.tile(poisson_lambda(t, s.t0_s, s.poisson_mp), len(envs))
-            prior = poisson_prior(self.grid, cx, cy, lam)
-            self._prior_seq[envs] = prior.reshape(len(envs), H + 1, -1)
+            c = self._forecast[envs, 1:]
+            cx, cy = self.grid.nearest_cell(c[..., 0], c[..., 1])
+            self._centre_seq[envs] = np.stack([cx, cy], axis=-1)
 
     # ------------------------------------------------------------------ helpers
     def _interp_envs(self, xy: np.ndarray, envs: np.ndarray) -> np.ndarray:
@@ -268,7 +265,9 @@ class SearchCore:
             return pre[envs]
         s = self.scenario
         if self.fixed_time:
-            prior = self._prior_seq[envs, np.minimum(self.steps[envs], self.horizon)]
+            k = np.minimum(self.steps[envs], self.horizon)
+            cx, cy = self._centre_seq[envs, k].T
+            prior = poisson_prior(self.grid, cx, cy, self._lam_seq[k]).reshape(len(envs), -1)
         else:
             t = self.time_s[envs]
             c = self._interp_envs(self._forecast[envs], envs)

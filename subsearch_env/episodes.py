@@ -6,22 +6,42 @@ the drift model per target) and the forecast trajectory (the same model without 
 perturbation: the predicted centre of the paper's Poisson prior). So every policy that plays
 seed s faces the same targets.
 
-Episode ``j`` of a source seeded with ``entropy`` draws everything from
+Episode ``j`` of a stream seeded with ``entropy`` draws everything from
 ``SeedSequence(entropy, spawn_key=(j,))``, split into four streams (scenario, targets,
-belief, detection). Episodes are simulated in batches (one vectorised drift call for many
-episodes) when the drift model has no stochastic forcing; with diffusion or a correlated
-perturbation each episode is simulated on its own so that its noise comes from its own
-stream. Either way episode ``j`` is the same.
+belief, detection). An :class:`EpisodeBank` serves one such stream per environment and
+simulates the episodes of many streams in one vectorised drift call when the drift model
+has no stochastic forcing; with diffusion or a correlated perturbation each episode is
+simulated on its own so that its noise comes from its own stream. Either way episode ``j``
+of a stream is the same, whatever was simulated beside it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from .drift import DriftModel, DriftState
 from .scenario import Scenario
+
+
+class _LazyStreams:
+    """The four generators of one episode, created on first use (they cost ~15 µs each)."""
+
+    __slots__ = ("_seqs", "_gens")
+
+    def __init__(self, entropy: int, index: int) -> None:
+        self._seqs = np.random.SeedSequence(entropy, spawn_key=(index,)).spawn(4)
+        self._gens: list[np.random.Generator | None] = [None] * 4
+
+    def get(self, i: int) -> np.random.Generator:
+        g = self._gens[i]
+        if g is None:
+            g = self._gens[i] = np.random.Generator(np.random.PCG64(self._seqs[i]))
+        return g
+
+
+SCENARIO, TARGETS, BELIEF, DETECTION = range(4)
 
 
 @dataclass
@@ -34,35 +54,38 @@ class Episode:
             the search-interval boundaries t0 + k t_i, k = 0..n (eq 6).
         targets_xy: (n_targets, n_times, 2) true horizontal positions of the targets.
         forecast_xy: (n_times, 2) drift forecast without perturbation (Poisson centre).
-        belief_rng: stream for the belief (particle filter initial cloud and noise).
-        detect_rng: stream for the detection draws (q < 1).
     """
 
     scenario: Scenario
     times_s: np.ndarray
     targets_xy: np.ndarray
     forecast_xy: np.ndarray
-    belief_rng: np.random.Generator
-    detect_rng: np.random.Generator
+    streams: _LazyStreams = field(repr=False)
+
+    @property
+    def belief_rng(self) -> np.random.Generator:
+        """Stream for the belief (particle-filter cloud, its noise and resampling)."""
+        return self.streams.get(BELIEF)
+
+    @property
+    def detect_rng(self) -> np.random.Generator:
+        """Stream for the detection draws (q < 1)."""
+        return self.streams.get(DETECTION)
 
 
-def _streams(entropy: int, index: int) -> list[np.random.Generator]:
-    seq = np.random.SeedSequence(entropy, spawn_key=(index,))
-    return [np.random.Generator(np.random.PCG64(s)) for s in seq.spawn(4)]
-
-
-class EpisodeSource:
-    """Deterministic stream of episodes for one environment.
+class EpisodeBank:
+    """Deterministic episode streams for ``n_streams`` environments.
 
     Args:
         scenario: the (possibly randomised) scenario.
         drift: the shared drift model (ocean) used for the targets and the forecast.
         n_targets: hidden targets per episode.
-        max_batch: largest number of episodes simulated in one vectorised call.
+        n_streams: one stream per environment.
+        max_batch: most episodes a stream simulates ahead.
     """
 
     def __init__(self, scenario: Scenario, drift: DriftModel, n_targets: int = 1,
-                 max_batch: int = 128):
+                 n_streams: int = 1, max_batch: int = 64) -> None:
         self.scenario = scenario
         self.drift = drift
         self.n_targets = n_targets
@@ -70,60 +93,72 @@ class EpisodeSource:
         k = np.arange(scenario.horizon_steps + 1)
         self.times_s = np.concatenate([[0.0], scenario.t0_s + scenario.step_s * k])
         self._stochastic = scenario.diffusivity_m2s > 0 or scenario.perturbation_correlation_s > 0
-        self._entropy = 0
-        self._next = 0
-        self._pool: list[Episode] = []
-        self._batch = 1
+        self._entropy = [0] * n_streams
+        self._next = [0] * n_streams
+        self._batch = [1] * n_streams
+        self._pools: list[list[Episode]] = [[] for _ in range(n_streams)]
 
-    def seed(self, entropy: int) -> None:
-        """Restart the stream: the next episode is episode 0 of ``entropy``."""
-        self._entropy = int(entropy)
-        self._next = 0
-        self._pool.clear()
-        self._batch = 1  # a seeded reset usually wants just this one episode
+    def seed(self, stream: int, entropy: int) -> None:
+        """Restart a stream: its next episode is episode 0 of ``entropy``."""
+        self._entropy[stream] = int(entropy)
+        self._next[stream] = 0
+        self._pools[stream].clear()
+        self._batch[stream] = 1  # a seeded reset usually wants just this one episode
 
-    def next(self) -> Episode:
-        """The next episode of the stream."""
-        if not self._pool:
-            size = 1 if self._stochastic else self._batch
-            self._pool = self._simulate(range(self._next, self._next + size))
-            self._next += size
-            self._batch = min(2 * self._batch, self.max_batch)
-        return self._pool.pop(0)
+    def next(self, stream: int) -> Episode:
+        """The next episode of a stream."""
+        if not self._pools[stream]:
+            self._refill(stream)
+        return self._pools[stream].pop(0)
 
-    def _simulate(self, indices: range) -> list[Episode]:
-        scenarios, states, belief_rngs, detect_rngs, target_rngs = [], [], [], [], []
-        for j in indices:
-            scenario_rng, target_rng, belief_rng, detect_rng = _streams(self._entropy, j)
-            ep = self.scenario.sample_episode(scenario_rng)
-            targets = self.drift.initial_state(self.n_targets, target_rng, scenario=ep)
-            forecast = self.drift.initial_state(1, np.random.default_rng(0), scenario=ep)
-            forecast.perturbation[...] = 0.0
+    def _refill(self, stream: int) -> None:
+        """Simulate ahead for ``stream`` and, in the same call, for every stream whose pool
+        is running low (so a batch of environments shares the drift computation)."""
+        if self._stochastic:
+            plan = [(stream, 1)]
+        else:
+            plan = [
+                (s, self._batch[s])
+                for s in range(len(self._pools))
+                if s == stream or len(self._pools[s]) < max(1, self._batch[s] // 4)
+            ]
+        requests = []
+        for s, size in plan:
+            first = self._next[s]
+            requests += [(s, self._entropy[s], j) for j in range(first, first + size)]
+            self._next[s] += size
+            self._batch[s] = min(2 * self._batch[s], self.max_batch)
+        for (s, _, _), ep in zip(requests, self._simulate(requests), strict=True):
+            self._pools[s].append(ep)
+
+    def _simulate(self, requests: list[tuple[int, int, int]]) -> list[Episode]:
+        scenarios, states, streams = [], [], []
+        for _, entropy, j in requests:
+            st = _LazyStreams(entropy, j)
+            ep = self.scenario.sample_episode(st.get(SCENARIO))
+            # The targets and, last, the forecast particle (no perturbation).
+            pair = self.drift.initial_state(self.n_targets + 1, st.get(TARGETS), scenario=ep)
+            pair.perturbation[-1] = 0.0
             scenarios.append(ep)
-            states += [targets, forecast]
-            belief_rngs.append(belief_rng)
-            detect_rngs.append(detect_rng)
-            target_rngs.append(target_rng)
+            states.append(pair)
+            streams.append(st)
         state = DriftState.concatenate(states)
-        # One noise stream per call; with noise there is exactly one episode per call.
-        noise_rng = target_rngs[0]
+        # With stochastic forcing there is exactly one episode per call: its own stream.
+        noise_rng = streams[0].get(TARGETS)
         xy = np.empty((len(self.times_s), len(state.position), 2))
         xy[0] = state.position[:, :2]
         for k, gap in enumerate(np.diff(self.times_s), start=1):
             self.drift.advance(state, float(gap), noise_rng)  # sub-steps of drift_dt_s
             xy[k] = state.position[:, :2]
         per = self.n_targets + 1
-        episodes = []
-        for i, ep in enumerate(scenarios):
-            block = xy[:, i * per : (i + 1) * per]
-            episodes.append(
-                Episode(
-                    scenario=ep,
-                    times_s=self.times_s,
-                    targets_xy=np.ascontiguousarray(block[:, : self.n_targets].transpose(1, 0, 2)),
-                    forecast_xy=np.ascontiguousarray(block[:, self.n_targets]),
-                    belief_rng=belief_rngs[i],
-                    detect_rng=detect_rngs[i],
-                )
+        xy = xy.reshape(len(self.times_s), len(scenarios), per, 2).transpose(1, 2, 0, 3)
+        return [
+            Episode(
+                scenario=ep,
+                times_s=self.times_s,
+                targets_xy=np.ascontiguousarray(xy[i, : self.n_targets]),
+                forecast_xy=np.ascontiguousarray(xy[i, self.n_targets]),
+                streams=streams[i],
             )
-        return episodes
+            for i, ep in enumerate(scenarios)
+        ]

@@ -131,7 +131,7 @@ def test_simulate_set_and_dt_overrides(capsys, tmp_path):
         "paper-neutral",
         *TINY,
         "--set",
-        "grid_shape=[20,20]",
+        "grid_shape=[60,60]",
         "--set",
         "diffusivity_m2s=0.5",
         "--dt",
@@ -143,7 +143,7 @@ def test_simulate_set_and_dt_overrides(capsys, tmp_path):
     assert "integration step 30 s" in out
     with np.load(npz, allow_pickle=False) as z:
         sc = json.loads(str(z["scenario"]))
-    assert sc["grid_shape"] == [20, 20]
+    assert sc["grid_shape"] == [60, 60]
     assert sc["diffusivity_m2s"] == 0.5
     assert sc["drift_dt_s"] == 30.0
 

@@ -35,7 +35,7 @@ def _drag_k(model: DriftModel, state: DriftState, z: float) -> float:
 # ---------------------------------------------------------------------------------------
 def test_pure_diffusion_spreads_as_sqrt_2kt():
     k, t = 0.5, 7200.0
-    s = load_scenario("paper-neutral", diffusivity_m2s=k, drift_dt_s=300.0, **CALM)
+    s = load_scenario(NEUTRAL, diffusivity_m2s=k, drift_dt_s=300.0, **CALM)
     tr = simulate(s, n_particles=10_000, duration_s=t, seed=3, output_times_s=[0.0, t])
     d = tr.positions[-1] - tr.positions[0]
     expected = math.sqrt(2.0 * k * t)  # 84.85 m
@@ -52,7 +52,7 @@ def test_uniform_current_lag_matches_quadratic_drag(dt, tol_m):
     lags the water by ln(1 + k u t) / k. Backward Euler is first order: the error in the
     displacement is bounded by u dt / 2 (0.1 m at dt = 1 s, 6 m at 60 s; the lag is ~19 m)."""
     u, t = 0.2, 7200.0
-    s = load_scenario("paper-neutral", mean_current_ms=(u, 0.0), drift_dt_s=dt, **CALM)
+    s = load_scenario(NEUTRAL, mean_current_ms=(u, 0.0), drift_dt_s=dt, **CALM)
     model = DriftModel(s)
     st = model.initial_state(4, np.random.default_rng(0))
     k = _drag_k(model, st, -1000.0)
@@ -66,7 +66,7 @@ def test_uniform_current_lag_matches_quadratic_drag(dt, tol_m):
 
 
 def test_perturbation_is_constant_per_particle_and_advects():
-    s = load_scenario("paper-neutral")
+    s = load_scenario(NEUTRAL)
     tr = simulate(s, n_particles=2000, seed=5, output_times_s=[0.0, 3600.0, 7200.0, 10800.0])
     d1 = tr.positions[2, :, :2] - tr.positions[1, :, :2]
     d2 = tr.positions[3, :, :2] - tr.positions[2, :, :2]
@@ -83,7 +83,7 @@ def test_perturbation_is_constant_per_particle_and_advects():
 
 def test_ou_perturbation_keeps_variance_and_decorrelates():
     tau = 1800.0
-    s = load_scenario("paper-neutral", perturbation_correlation_s=tau, drift_dt_s=300.0)
+    s = load_scenario(NEUTRAL, perturbation_correlation_s=tau, drift_dt_s=300.0)
     model = DriftModel(s)
     rng = np.random.default_rng(11)
     st = model.initial_state(20_000, rng)
@@ -97,7 +97,7 @@ def test_ou_perturbation_keeps_variance_and_decorrelates():
 
 
 def test_sinking_case_rests_on_flat_seabed():
-    s = load_scenario("paper-sinking")
+    s = load_scenario(SINKING)
     tr = simulate(
         s, n_particles=500, duration_s=7200.0, seed=2, output_times_s=[0.0, 600.0, 7200.0]
     )
@@ -116,7 +116,7 @@ def test_sinking_case_rests_on_flat_seabed():
 
 
 def test_sinking_case_rests_on_bathymetry_at_local_depth():
-    s = load_scenario("paper-sinking")
+    s = load_scenario(SINKING)
     gx = np.linspace(0.0, 9600.0, 9)
     gy = np.linspace(0.0, 9600.0, 7)
     depth = np.random.default_rng(4).uniform(2000.0, 3500.0, (gy.size, gx.size))
@@ -138,7 +138,7 @@ def test_sinking_case_rests_on_bathymetry_at_local_depth():
 
 @pytest.mark.parametrize("dt", [60.0, 1800.0])
 def test_neutral_case_settles_at_neutral_depth(dt):
-    s = load_scenario("paper-neutral", mass_excess=0.003, drift_dt_s=dt)
+    s = load_scenario(NEUTRAL, mass_excess=0.003, drift_dt_s=dt)
     model = DriftModel(s)
     rng = np.random.default_rng(9)
     st = model.initial_state(300, rng)
@@ -152,7 +152,7 @@ def test_neutral_case_settles_at_neutral_depth(dt):
 
 
 def test_light_vehicle_stops_at_the_surface():
-    s = load_scenario("paper-neutral", mass_excess=-0.01, initial_position_m=(4000, 3000, -100))
+    s = load_scenario(NEUTRAL, mass_excess=-0.01, initial_position_m=(4000, 3000, -100))
     model = DriftModel(s)
     rng = np.random.default_rng(0)
     st = model.initial_state(50, rng)
@@ -162,7 +162,7 @@ def test_light_vehicle_stops_at_the_surface():
 
 
 def test_extra_uniform_current_field_adds_to_mean_current():
-    s = load_scenario("paper-neutral", mean_current_ms=(0.1, 0.0), **CALM)
+    s = load_scenario(NEUTRAL, mean_current_ms=(0.1, 0.0), **CALM)
     a = DriftModel(s.replace(mean_current_ms=(0.1, 0.05)))
     b = DriftModel(s, current=UniformCurrent(0.0, 0.05))
     sa = a.initial_state(3, np.random.default_rng(0))
@@ -185,7 +185,7 @@ class _SwitchedCurrent:
 
 
 def test_non_uniform_current_is_evaluated_per_step_at_particle_and_time():
-    s = load_scenario("paper-neutral", drift_dt_s=10.0, **CALM)
+    s = load_scenario(NEUTRAL, drift_dt_s=10.0, **CALM)
     model = DriftModel(s, current=_SwitchedCurrent())
     st = DriftState.concatenate(
         [
@@ -205,7 +205,7 @@ def test_non_uniform_current_is_evaluated_per_step_at_particle_and_time():
 # time stepping and outputs
 # ---------------------------------------------------------------------------------------
 def test_substeps_cover_the_duration_exactly():
-    model = DriftModel(load_scenario("paper-neutral"))
+    model = DriftModel(load_scenario(NEUTRAL))
     assert model.substeps(1000.0, 300.0) == [300.0, 300.0, 300.0, 100.0]
     assert model.substeps(600.0, 300.0) == [300.0, 300.0]
     assert model.substeps(0.0) == []
@@ -215,7 +215,7 @@ def test_substeps_cover_the_duration_exactly():
 
 
 def test_default_output_times_and_shapes():
-    s = load_scenario("paper-neutral")
+    s = load_scenario(NEUTRAL)
     times = default_output_times(s, s.horizon_s)
     np.testing.assert_array_equal(times, [0.0] + [1200.0 + 1800.0 * k for k in range(11)])
     np.testing.assert_array_equal(default_output_times(s, 2000.0), [0.0, 1200.0, 2000.0])
@@ -236,6 +236,10 @@ _RUN = (
     "tr = simulate(s, n_particles=300, duration_s=7200.0, seed={seed}); "
     "print(hashlib.sha256(tr.positions.tobytes() + tr.velocities.tobytes()).hexdigest())"
 )
+
+# The paper's positions in its own frame (the presets shift them onto a larger grid).
+NEUTRAL = load_scenario("paper-neutral", initial_position_m=(4000.0, 3000.0, -1000.0))
+SINKING = load_scenario("paper-sinking", initial_position_m=(4000.0, 5000.0, -1000.0))
 
 
 def _digest(seed: int, progress: bool = False) -> str:
@@ -333,7 +337,7 @@ def test_simulate_bad_arguments(kwargs, pattern):
 
 
 def test_model_bad_arguments():
-    s = load_scenario("paper-neutral")
+    s = load_scenario(NEUTRAL)
     model = DriftModel(s)
     rng = np.random.default_rng(0)
     st = model.initial_state(3, rng)

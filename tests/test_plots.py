@@ -53,9 +53,10 @@ def test_plot_drift_writes_png_with_titles(tmp_path, scenario):
         assert any(t.startswith(tag) for t in titles), titles
     xoy = next(ax for ax in fig.axes if ax.get_title().startswith("(b)"))
     assert "km" in xoy.get_xlabel() and "km" in xoy.get_ylabel()
-    # the start (4, 3) km is inside the XOY view
-    assert xoy.get_xlim()[0] < 4.0 < xoy.get_xlim()[1]
-    assert xoy.get_ylim()[0] < 3.0 < xoy.get_ylim()[1]
+    # the last known position is inside the XOY view
+    x0, y0 = (v / 1000.0 for v in scenario.initial_position_m[:2])
+    assert xoy.get_xlim()[0] < x0 < xoy.get_xlim()[1]
+    assert xoy.get_ylim()[0] < y0 < xoy.get_ylim()[1]
     # no temporary files left behind
     assert sorted(p.name for p in tmp_path.iterdir()) == ["drift.png"]
 
