@@ -9,6 +9,14 @@ written plainly on (n, 3) arrays with fresh temporaries and ``np.interp`` for th
 It prints both rates, their ratio, and the largest position difference between the two
 (a check that they integrate the same physics). Cases: the paper's (constant perturbation,
 no diffusion) and one with every random process on (OU perturbation and diffusion).
+
+Then the cost of reading the current from a file: the ``ionian-sample`` preset (a Copernicus
+-style ``uo``/``vo`` file with time and depth axes, GEBCO-style bathymetry, T/S profile file)
+against the same scenario with a constant mean current instead of the file, both through
+the fast kernel. It prints the slowdown ratio (the issue's limit is 3x), once with all
+particles at one time (the usual case: the two bracketing time slices are blended once per
+step) and once with per-particle times spread over an hour (as when episodes of different
+ages share one state: full 4-D interpolation).
 """
 
 from __future__ import annotations
@@ -146,6 +154,48 @@ def main() -> None:
             f"({t_fast:.3f} s)\n    reference {rate_ref / 1e6:7.1f} M particle-steps/s "
             f"({t_ref:.3f} s)\n    ratio     {rate_fast / rate_ref:7.2f}x   "
             f"max |position difference| {diff:.2e} m"
+        )
+    file_current_ratio(n, duration, args.dt, args.repeats, steps)
+
+
+def file_current_ratio(n: int, duration: float, dt: float, repeats: int, steps: int) -> None:
+    """Slowdown of the kernel when the mean current comes from a NetCDF file."""
+    sample = load_scenario("ionian-sample")
+    constant = sample.replace(current_file=None, mean_current_ms=(0.05, -0.02))
+    no_files = constant.replace(bathymetry_file=None, profile_file=None)
+    spread = np.random.default_rng(2).uniform(0.0, 3600.0, n)
+
+    def timer(scen, times=None):
+        model = DriftModel(scen)
+        start = model.initial_state(n, np.random.default_rng(0))
+        if times is not None:
+            start.time_s[:] = times
+
+        def run() -> None:
+            model.advance(start.copy(), duration, np.random.default_rng(1), dt_s=dt)
+
+        return run
+
+    runs = {
+        "constant": timer(constant),
+        "file": timer(sample),
+        "file-4d": timer(sample, spread),
+        "constant-4d": timer(constant, spread),
+        "no-files": timer(no_files),
+    }
+    best = {k: math.inf for k in runs}
+    for _ in range(repeats):  # interleaved, so background load hits all alike
+        for k, fn in runs.items():
+            best[k] = min(best[k], _time(fn, 1))
+    print("  ionian-sample: the mean current from its file vs a constant mean current")
+    for label, f, c in (
+        ("one time for all particles ", "file", "constant"),
+        ("per-particle times (4-D)   ", "file-4d", "constant-4d"),
+        ("all three files vs no files", "file", "no-files"),
+    ):
+        print(
+            f"    {label}  {n * steps / best[f] / 1e6:5.1f} vs {n * steps / best[c] / 1e6:5.1f}"
+            f" M particle-steps/s: slowdown {best[f] / best[c]:4.2f}x (limit 3x)"
         )
 
 

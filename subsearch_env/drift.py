@@ -57,6 +57,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .ocean import Current, DensityProfile, Seabed, density_profile, resolved_mass_kg
+from .oceandata import current_from_scenario
 from .scenario import Scenario, load_scenario
 
 GRAVITY_MS2 = 9.81
@@ -195,6 +196,7 @@ _OCEAN_FIELDS = (
     "perturbation_speed_ms",
     "perturbation_correlation_s",
     "diffusivity_m2s",
+    "profile_file",
 )
 
 
@@ -211,11 +213,14 @@ class DriftModel:
     current:
         Optional extra current field (:class:`~subsearch_env.ocean.Current`) *added* to each
         particle's own mean current (``state.current``, from its episode's
-        ``mean_current_ms``). ``None``: no field, the per-particle mean currents alone.
+        ``mean_current_ms``). ``None``: the scenario's ``current_file`` if it names one
+        (:func:`subsearch_env.oceandata.current_from_scenario`, checked to cover the grid,
+        start depth and search time span), else no field.
     seabed:
         A :class:`~subsearch_env.ocean.Seabed` (flat) or
-        :class:`~subsearch_env.ocean.BathymetrySeabed`; default flat at
-        ``scenario.seabed_depth_m``.
+        :class:`~subsearch_env.ocean.BathymetrySeabed`; default
+        :meth:`Seabed.from_scenario <subsearch_env.ocean.Seabed.from_scenario>`: the
+        scenario's ``bathymetry_file`` if given, else flat at ``scenario.seabed_depth_m``.
     """
 
     def __init__(
@@ -234,6 +239,9 @@ class DriftModel:
             raise ValueError(f"seabed={seabed!r}: expected an ocean.Seabed or None")
         self.scenario = scenario
         self.density: DensityProfile = density_profile(scenario)
+        self._default_current = current is None
+        if current is None:
+            current = current_from_scenario(scenario)
         self.current = current
         self._default_seabed = seabed is None
         self.seabed = Seabed.from_scenario(scenario) if seabed is None else seabed
@@ -299,7 +307,11 @@ class DriftModel:
         )
 
     def _check_same_ocean(self, s: Scenario) -> None:
-        names = _OCEAN_FIELDS + (("seabed_depth_m",) if self._default_seabed else ())
+        names = _OCEAN_FIELDS
+        if self._default_seabed:
+            names += ("seabed_depth_m", "bathymetry_file")
+        if self._default_current:
+            names += ("current_file", "loss_of_contact_time")
         for name in names:
             if getattr(s, name) != getattr(self.scenario, name):
                 raise ValueError(

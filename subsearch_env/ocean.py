@@ -11,6 +11,10 @@ are given as positive metres below the surface.
 * :class:`Seabed` (flat) and :class:`BathymetrySeabed` (bilinear on a regular x/y grid).
 * :class:`Current` protocol and :class:`UniformCurrent`.
 * :func:`resolved_mass_kg` — the vehicle mass a scenario implies.
+
+Real data (Copernicus currents, GEBCO bathymetry, T/S profile files) is read by
+:mod:`subsearch_env.oceandata`; :meth:`Seabed.from_scenario` and :func:`density_profile` use
+it when the scenario names files.
 """
 
 from __future__ import annotations
@@ -200,7 +204,13 @@ def _cached_profile(profile: str, latitude_deg: float, longitude_deg: float) -> 
 
 
 def density_profile(scenario: Scenario) -> DensityProfile:
-    """The density profile of ``scenario.profile`` at its latitude/longitude (cached)."""
+    """The density profile of ``scenario.profile_file`` if given (see
+    :func:`subsearch_env.oceandata.read_profile`), else of the named ``scenario.profile``, at
+    its latitude/longitude (cached)."""
+    if getattr(scenario, "profile_file", None) is not None:
+        from .oceandata import profile_from_scenario
+
+        return profile_from_scenario(scenario)
     if scenario.profile not in PROFILES:
         raise ValueError(f"profile={scenario.profile!r} is not one of {sorted(PROFILES)}")
     return _cached_profile(scenario.profile, scenario.latitude_deg, scenario.longitude_deg)
@@ -238,7 +248,13 @@ class Seabed:
 
     @classmethod
     def from_scenario(cls, scenario: Scenario) -> Seabed:
-        """The flat seabed at ``scenario.seabed_depth_m``."""
+        """The scenario's seabed: its ``bathymetry_file`` read as a
+        :class:`BathymetrySeabed` (see :mod:`subsearch_env.oceandata`), else the flat seabed
+        at ``scenario.seabed_depth_m``."""
+        if getattr(scenario, "bathymetry_file", None) is not None:
+            from .oceandata import bathymetry_from_scenario
+
+            return bathymetry_from_scenario(scenario)
         return cls(scenario.seabed_depth_m)
 
     @property
@@ -261,6 +277,10 @@ class BathymetrySeabed(Seabed):
     north along y, columns east along x (the layout of GEBCO lat/lon grids). ``x_m`` and
     ``y_m`` must be uniformly spaced and increasing. Outside the grid the nearest edge value
     is used.
+
+    ``allow_land=True`` admits negative depths (land: height above sea level, as read from
+    GEBCO): the bilinear depth is then clipped at 0, so the coastline is the zero crossing
+    and a particle that drifts onto land strands at the surface.
     """
 
     is_flat: ClassVar[bool] = False
@@ -270,6 +290,8 @@ class BathymetrySeabed(Seabed):
         depth_m: np.ndarray,
         x_m: Sequence[float] | np.ndarray,
         y_m: Sequence[float] | np.ndarray,
+        *,
+        allow_land: bool = False,
     ) -> None:
         dep = np.array(depth_m, dtype=float)
         xs = np.asarray(x_m, dtype=float)
@@ -279,10 +301,14 @@ class BathymetrySeabed(Seabed):
                 f"depth_m: expected shape (len(y_m), len(x_m)) = ({ys.size}, {xs.size}) with "
                 f"both >= 2, got {dep.shape}"
             )
-        if not np.all(np.isfinite(dep)) or dep.min() <= 0.0 or dep.max() > MAX_TABLE_DEPTH_M:
+        lowest_ok = dep.min() > 0.0 or (allow_land and dep.max() > 0.0)
+        if not np.all(np.isfinite(dep)) or not lowest_ok or dep.max() > MAX_TABLE_DEPTH_M:
+            allowed = "[-inf" if allow_land else "(0"
             raise ValueError(
-                f"depth_m: values must lie in the allowed range (0, {MAX_TABLE_DEPTH_M}]"
+                f"depth_m: values must lie in the allowed range {allowed}, {MAX_TABLE_DEPTH_M}]"
+                + (" with some water (> 0)" if allow_land else "")
             )
+        self._has_land = bool(dep.min() <= 0.0)
         for name, c in (("x_m", xs), ("y_m", ys)):
             step = np.diff(c)
             if (
@@ -294,6 +320,7 @@ class BathymetrySeabed(Seabed):
                 raise ValueError(f"{name}: must be finite, increasing and uniformly spaced")
         self.depth_grid_m = dep
         self.depth_grid_m.flags.writeable = False
+        self._flat_depth = dep.reshape(-1)
         self.x_m, self.y_m = xs, ys
         self._x0, self._dx = float(xs[0]), float(xs[1] - xs[0])
         self._y0, self._dy = float(ys[0]), float(ys[1] - ys[0])
@@ -305,15 +332,40 @@ class BathymetrySeabed(Seabed):
 
     def depth_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         ny, nx = self.depth_grid_m.shape
-        fx = np.clip((np.asarray(x, dtype=float) - self._x0) / self._dx, 0.0, nx - 1)
-        fy = np.clip((np.asarray(y, dtype=float) - self._y0) / self._dy, 0.0, ny - 1)
+        xb, yb = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        shape = xb.shape
+        fx = np.subtract(xb.reshape(-1), self._x0)
+        fx /= self._dx
+        np.clip(fx, 0.0, nx - 1, out=fx)
+        fy = np.subtract(yb.reshape(-1), self._y0)
+        fy /= self._dy
+        np.clip(fy, 0.0, ny - 1, out=fy)
         i = np.minimum(fx.astype(np.intp), nx - 2)
         j = np.minimum(fy.astype(np.intp), ny - 2)
-        tx, ty = fx - i, fy - j
-        d = self.depth_grid_m
-        return (d[j, i] * (1 - tx) + d[j, i + 1] * tx) * (1 - ty) + (
-            d[j + 1, i] * (1 - tx) + d[j + 1, i + 1] * tx
-        ) * ty
+        fx -= i  # weights in [0, 1]
+        fy -= j
+        k = j * nx
+        k += i
+        d = self._flat_depth
+        south = d.take(k)  # (i, j), then (i + 1, j), (i, j + 1), (i + 1, j + 1)
+        k += 1
+        se = d.take(k)
+        k += nx
+        ne = d.take(k)
+        k -= 1
+        north = d.take(k)
+        se -= south  # bilinear as two lerps in x, then one in y
+        se *= fx
+        south += se
+        ne -= north
+        ne *= fx
+        north += ne
+        north -= south
+        north *= fy
+        south += north
+        if self._has_land:
+            np.maximum(south, 0.0, out=south)
+        return south.reshape(shape)
 
     def __repr__(self) -> str:
         return f"BathymetrySeabed(shape={self.depth_grid_m.shape}, max_depth_m={self.max_depth_m})"

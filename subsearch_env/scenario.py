@@ -13,6 +13,12 @@ and ``load_scenario(name_or_path_or_scenario, **overrides)`` builds one. A TOML 
 the field names of this class as top-level keys, plus an optional ``base = "preset"`` key
 that starts from another preset. Unknown keys are errors, never silently ignored.
 
+Ocean data files (``current_file``, ``bathymetry_file``, ``profile_file``) are paths. Relative
+paths in a TOML file resolve against that file's directory (for the bundled presets: the
+package's ``data/`` directory); in Python they resolve against the working directory. They
+are stored absolute and must exist. The local frame's origin (the grid's south-west corner)
+is at (``latitude_deg``, ``longitude_deg``); :mod:`subsearch_env.oceandata` reads the files.
+
 Per-episode randomisation (the ``benchmark`` preset): when ``randomize`` is true,
 :meth:`Scenario.sample_episode` draws the concrete scenario of one episode from the
 ``random_*`` ranges: last known position (uniform in a disc of radius
@@ -26,7 +32,9 @@ the start depth and drifts, a large f puts the neutral point below the seabed an
 from __future__ import annotations
 
 import dataclasses
+import datetime as _dt
 import math
+import os
 import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
@@ -106,7 +114,22 @@ class Scenario:
     longitude_deg: float = 19.0
     """Longitude of the grid origin."""
     seabed_depth_m: float = 3000.0
-    """Depth of a flat seabed (positive metres below the surface)."""
+    """Depth of a flat seabed (positive metres below the surface); unused by the drift when
+    ``bathymetry_file`` is given."""
+    current_file: str | None = None
+    """Copernicus Marine (CMEMS) NetCDF file with ``uo``/``vo`` (optional depth and time
+    axes): the mean current is this field, interpolated at each particle and time, plus the
+    uniform ``mean_current_ms`` offset (keep it (0, 0) for the file alone). See
+    :mod:`subsearch_env.oceandata` for the frame, the NaN/land and coverage rules."""
+    loss_of_contact_time: str | None = None
+    """Loss of contact as an ISO 8601 date-time (no zone given: UTC), e.g.
+    ``"2024-06-01T06:00:00Z"``: t = 0 in a time-dependent ``current_file``."""
+    bathymetry_file: str | None = None
+    """GEBCO NetCDF grid (``elevation`` on ``lat``/``lon``, negative below sea level): the
+    seabed under each particle (replaces the flat ``seabed_depth_m``)."""
+    profile_file: str | None = None
+    """Temperature/salinity profile (CSV or CMEMS NetCDF ``thetao``/``so``) giving rho(z)
+    through gsw; replaces the named ``profile``."""
 
     # --- belief --------------------------------------------------------------------------
     n_particles: int = 1000
@@ -245,6 +268,41 @@ def _as_bool(name: str, value: Any) -> bool:
     return bool(value)
 
 
+def parse_utc(text: str) -> np.datetime64:
+    """An ISO 8601 date-time as a naive UTC ``numpy.datetime64`` (no zone given: UTC)."""
+    s = text.strip()
+    if s[-1:] in ("Z", "z"):
+        s = s[:-1] + "+00:00"
+    moment = _dt.datetime.fromisoformat(s)
+    if moment.tzinfo is not None:
+        moment = moment.astimezone(_dt.timezone.utc).replace(tzinfo=None)
+    return np.datetime64(moment, "us")
+
+
+def _as_datetime(name: str, value: Any) -> str:
+    if isinstance(value, (_dt.datetime, _dt.date)):
+        value = value.isoformat()
+    if not isinstance(value, str):
+        raise ValueError(f"{name}={value!r}: expected an ISO 8601 date-time string")
+    try:
+        parse_utc(value)
+    except ValueError:
+        raise ValueError(
+            f"{name}={value!r}: not an ISO 8601 date-time; allowed: e.g. "
+            "'2024-06-01T06:00:00Z' (a zone offset or none, meaning UTC)"
+        ) from None
+    return value
+
+
+def _as_file(name: str, value: Any) -> str:
+    if not isinstance(value, (str, os.PathLike)) or not str(value).strip():
+        raise ValueError(f"{name}={value!r}: expected a path to an existing file")
+    path = Path(value).expanduser().absolute()
+    if not path.is_file():
+        raise ValueError(f"{name}={value!r}: no such file ({path})")
+    return str(path)
+
+
 def _optional(coerce):
     def wrapped(name: str, value: Any):
         return None if value is None else coerce(name, value)
@@ -271,6 +329,10 @@ _COERCE = {
     "n_particles": _as_number(int),
     "randomize": _as_bool,
     "mass_kg": _optional(_as_number(float)),
+    "current_file": _optional(_as_file),
+    "bathymetry_file": _optional(_as_file),
+    "profile_file": _optional(_as_file),
+    "loss_of_contact_time": _optional(_as_datetime),
     **{
         k: _as_number(float)
         for k in (
@@ -305,6 +367,8 @@ def _ordered_pair(name: str, pair: tuple[float, float], lo: float, hi: float):
 
 
 _INF = math.inf
+MAX_DEPTH_M = 11_000.0
+"""Deepest seabed a scenario allows (the density table's depth)."""
 
 
 def _validate(s: Scenario) -> None:
@@ -326,7 +390,10 @@ def _validate(s: Scenario) -> None:
     x, y, z = s.initial_position_m
     _in_range("initial_position_m[0]", x, 0.0, width)
     _in_range("initial_position_m[1]", y, 0.0, height)
-    _in_range("initial_position_m[2]", z, -s.seabed_depth_m, 0.0)
+    # with a bathymetry file the local seabed is checked by the drift model (a start below
+    # it starts resting on it)
+    deepest = MAX_DEPTH_M if s.bathymetry_file is not None else s.seabed_depth_m
+    _in_range("initial_position_m[2]", z, -deepest, 0.0)
     for i, v in enumerate(s.initial_velocity_ms):
         _in_range(f"initial_velocity_ms[{i}]", v, -20.0, 20.0)
     for i, v in enumerate(s.mean_current_ms):
@@ -337,7 +404,7 @@ def _validate(s: Scenario) -> None:
     _choice("profile", s.profile, PROFILES)
     _in_range("latitude_deg", s.latitude_deg, -90.0, 90.0)
     _in_range("longitude_deg", s.longitude_deg, -180.0, 360.0)
-    _in_range("seabed_depth_m", s.seabed_depth_m, 0.0, 11_000.0, lo_open=True)
+    _in_range("seabed_depth_m", s.seabed_depth_m, 0.0, MAX_DEPTH_M, lo_open=True)
     _in_range("n_particles", s.n_particles, 1, 10_000_000)
     _choice("belief_mode", s.belief_mode, BELIEF_MODES)
     _in_range("poisson_mp", s.poisson_mp, 0.0, 100.0, lo_open=True)
@@ -401,10 +468,26 @@ def _read_toml(path: Path | Any, label: str) -> dict[str, Any]:
         raise ValueError(f"{label}: cannot read scenario file: {exc}") from None
 
 
-def _from_table(table: dict[str, Any], label: str, depth: int = 0) -> Scenario:
+FILE_FIELDS = ("current_file", "bathymetry_file", "profile_file")
+"""Scenario fields that hold paths to ocean data files."""
+
+
+def _data_dir():
+    return resources.files("subsearch_env") / "data"
+
+
+def _from_table(
+    table: dict[str, Any], label: str, depth: int = 0, base_dir: Path | Any = None
+) -> Scenario:
     table = dict(table)
     base = table.pop("base", None)
     _check_keys(table, "key", label)
+    for key in FILE_FIELDS:  # relative paths: against the TOML file's directory
+        value = table.get(key)
+        if isinstance(value, str) and base_dir is not None:
+            p = Path(value).expanduser()
+            if not p.is_absolute():
+                table[key] = str(Path(str(base_dir)) / p)
     if base is None:
         start = Scenario()
     else:
@@ -421,7 +504,8 @@ def _load_named(name: str, depth: int = 0) -> Scenario:
     path = _preset_dir() / f"{name}.toml"
     if not path.is_file():
         raise ValueError(f"scenario={name!r} is not a preset; presets are {list_scenarios()}")
-    return _from_table(_read_toml(path, f"preset {name!r}"), f"preset {name!r}", depth)
+    label = f"preset {name!r}"
+    return _from_table(_read_toml(path, label), label, depth, base_dir=_data_dir())
 
 
 def load_scenario(scenario: str | Path | Scenario | None = None, **overrides: Any) -> Scenario:
@@ -438,7 +522,7 @@ def load_scenario(scenario: str | Path | Scenario | None = None, **overrides: An
         isinstance(scenario, str) and (scenario.endswith(".toml") or Path(scenario).is_file())
     ):
         path = Path(scenario)
-        base = _from_table(_read_toml(path, str(path)), str(path))
+        base = _from_table(_read_toml(path, str(path)), str(path), base_dir=path.parent)
     elif isinstance(scenario, str):
         base = _load_named(scenario)
     else:

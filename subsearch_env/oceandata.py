@@ -1,0 +1,966 @@
+"""Real ocean data on the local frame: Copernicus currents, GEBCO bathymetry, T/S profiles.
+
+Search planners bring gridded data; this module reads it with xarray, checks it, and maps it
+once onto the package's local frame so the drift kernel only does index arithmetic.
+
+**Local frame.** x east, y north [m] from the grid's south-west corner, which sits at
+(``Scenario.latitude_deg``, ``Scenario.longitude_deg``). Longitude/latitude map to x/y by a
+local equirectangular projection with the WGS84 radii of curvature at the anchor latitude
+phi0 (:class:`LocalFrame`):
+
+    x = N(phi0) cos(phi0) (lon - lon0) pi/180,    y = M(phi0) (lat - lat0) pi/180
+
+(M meridional, N prime-vertical radius). It is linear in lon and in lat, so a regular lon/lat
+grid is a regular x/y grid. Its error grows as the lon scale changes with latitude: about
+(x y / R) tan(phi0) at (x, y), i.e. ~12 m at 10 km x 10 km and ~110 m at 30 km x 30 km
+at 38 degN. Fine for the tens of km of a search area; not for a basin.
+
+**Currents** (:func:`read_current`, :class:`GriddedCurrent`): a Copernicus Marine (CMEMS)
+NetCDF file with ``uo``, ``vo`` [m/s] on ``longitude``/``latitude`` and optionally ``depth``
+[m, positive down] and ``time`` (CF datetimes; mapped to seconds since
+``Scenario.loss_of_contact_time``). Multilinear interpolation in x, y, depth and time.
+Behaviour at the edges of the data, chosen so nothing is silently invented:
+
+* NaN cells below the model's sea floor take the value of the deepest valid level above
+  them (OpenDrift's "fill towards the sea floor"): the bathymetry, not the current file's
+  mask, decides where the bottom is.
+* Land (a water column with no valid value at any depth and time) carries zero current: the
+  current falls linearly to 0 across the last grid cell before the coast, so advected
+  particles slow to a stop at the coast. (The per-particle perturbation and diffusion are
+  not stopped by it: give a bathymetry file to strand particles that reach land.) A last
+  known position on land is an error.
+* A time step with no valid value anywhere is an error.
+* The file must cover the search grid horizontally (else an error); particles that drift
+  beyond the file's extent see the current at its nearest edge. Above the shallowest level
+  the shallowest value is used, below the deepest level the deepest; the deepest level must
+  reach the last known depth (else an error).
+* A time-dependent file must cover [0, horizon_s] after the loss of contact (else an error
+  when the model is built); asking for a time outside the file's span later (a longer
+  simulation) raises :class:`ValueError` rather than extrapolating. A file with a single time
+  step is used as a steady field.
+* ``units`` other than m/s are an error (none given: m/s is assumed).
+
+**Bathymetry** (:func:`read_bathymetry`): a GEBCO NetCDF grid, ``elevation`` [m, negative
+below sea level] on ``lat``/``lon``, becomes a :class:`~subsearch_env.ocean.BathymetrySeabed`
+(depth = -elevation, bilinear). Land (elevation >= 0) is a seabed at the surface: a particle
+that drifts onto it strands there (rests at z = 0). NaN elevations are an error; the grid
+must cover the search grid.
+
+**Density** (:func:`read_profile`): a temperature/salinity profile gives rho(z) through gsw
+(:class:`~subsearch_env.ocean.DensityProfile`). CSV: columns ``depth_m``, ``salinity_psu``
+(practical salinity) and either ``temperature_c`` (in-situ, as a CTD records it) or
+``potential_temperature_c``; lines starting with ``#`` are comments. NetCDF: the CMEMS
+variables ``thetao`` (potential temperature, degC) and ``so`` (practical salinity) on
+``depth`` (any ``time``/``latitude``/``longitude`` axes are averaged, ignoring NaN; levels
+without data are dropped). The shallowest values are held up to the surface, the deepest
+below the last level.
+
+**Engines.** The reader picks the xarray engine from the file's signature: NetCDF3 classic
+files (``CDF``) with ``scipy`` (a core dependency), NetCDF4/HDF5 files (what CMEMS and GEBCO
+deliver) with ``h5netcdf``, which needs ``h5py`` (``pip install "h5netcdf[h5py]"``); a
+missing h5py is reported as such. The bundled samples are NetCDF3 so they read on any
+install.
+
+**Fetching the paper's Ionian Sea data.** Currents, with the Copernicus Marine toolbox
+(``pip install copernicusmarine``; free account; hourly Mediterranean analysis/forecast,
+product MEDSEA_ANALYSISFORECAST_PHY_006_013, which keeps about the last two years — for
+older dates use the reanalysis MEDSEA_MULTIYEAR_PHY_006_004)::
+
+    copernicusmarine subset --dataset-id cmems_mod_med_phy-cur_anfc_4.2km_PT1H-m \\
+        --variable uo --variable vo \\
+        --minimum-longitude 18.85 --maximum-longitude 19.30 \\
+        --minimum-latitude 37.90 --maximum-latitude 38.20 \\
+        --minimum-depth 0 --maximum-depth 4000 \\
+        --start-datetime 2024-06-01T00:00:00 --end-datetime 2024-06-03T00:00:00 \\
+        --output-filename ionian-currents.nc
+
+(the area holds the 9.6 km grid anchored at 38 degN, 19 degE with a margin; the time window
+holds loss of contact + the search horizon). Temperature and salinity for a profile: the same
+product's ``cmems_mod_med_phy-tem_anfc_4.2km_P1D-m`` (``thetao``) and
+``cmems_mod_med_phy-sal_anfc_4.2km_P1D-m`` (``so``), merged into one file
+(``xarray.merge``), or a CTD cast from NCEI as CSV. Bathymetry: a GEBCO grid subset as
+NetCDF from the GEBCO download app (download.gebco.net) over the same box.
+"""
+
+from __future__ import annotations
+
+import csv
+import functools
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .ocean import MAX_TABLE_DEPTH_M, BathymetrySeabed, DensityProfile
+from .scenario import parse_utc
+
+if TYPE_CHECKING:
+    import xarray as xr
+
+    from .scenario import Scenario
+
+# WGS84 ellipsoid
+_WGS84_A = 6_378_137.0
+_WGS84_F = 1.0 / 298.257223563
+_WGS84_E2 = _WGS84_F * (2.0 - _WGS84_F)
+
+_LON_NAMES = ("longitude", "lon")
+_LAT_NAMES = ("latitude", "lat")
+_DEPTH_NAMES = ("depth",)
+_TIME_NAMES = ("time",)
+_VELOCITY_UNITS = {"m s-1", "m/s", "m.s-1", "m s**-1", "m.s**-1", "meter second-1",
+                   "meters per second", "m s^-1", "ms-1"}
+_UNIFORM_RTOL = 1e-3  # coordinate spacing this close to constant counts as regular
+
+
+# ---------------------------------------------------------------------------------------
+# local frame
+# ---------------------------------------------------------------------------------------
+class LocalFrame:
+    """Local equirectangular projection anchored at the grid's south-west corner.
+
+    ``x = (lon - lon0) * m_per_deg_lon``, ``y = (lat - lat0) * m_per_deg_lat`` with the WGS84
+    meridional and prime-vertical radii of curvature at the anchor latitude (see the module
+    docstring for the error). Longitudes are compared modulo 360, so a file in [0, 360)
+    and an anchor in [-180, 180) agree.
+    """
+
+    def __init__(self, latitude_deg: float, longitude_deg: float) -> None:
+        if not (math.isfinite(latitude_deg) and -89.0 <= latitude_deg <= 89.0):
+            raise ValueError(
+                f"latitude_deg={latitude_deg!r} is outside the allowed range [-89, 89] "
+                "for a local frame"
+            )
+        if not (math.isfinite(longitude_deg) and -180.0 <= longitude_deg <= 360.0):
+            raise ValueError(
+                f"longitude_deg={longitude_deg!r} is outside the allowed range [-180, 360]"
+            )
+        self.latitude_deg = float(latitude_deg)
+        self.longitude_deg = float(longitude_deg)
+        phi = math.radians(self.latitude_deg)
+        w = math.sqrt(1.0 - _WGS84_E2 * math.sin(phi) ** 2)
+        meridional = _WGS84_A * (1.0 - _WGS84_E2) / w**3
+        prime_vertical = _WGS84_A / w
+        self.m_per_deg_lat = meridional * math.pi / 180.0
+        """Metres per degree of latitude at the anchor."""
+        self.m_per_deg_lon = prime_vertical * math.cos(phi) * math.pi / 180.0
+        """Metres per degree of longitude at the anchor."""
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario) -> LocalFrame:
+        """The frame anchored at ``scenario.latitude_deg``, ``scenario.longitude_deg``."""
+        return cls(scenario.latitude_deg, scenario.longitude_deg)
+
+    def x_of_lon(self, lon: float | np.ndarray) -> np.ndarray:
+        """x [m] east of the anchor of longitudes [deg] (wrapped to within 180 deg of it)."""
+        d = (np.asarray(lon, dtype=float) - self.longitude_deg + 180.0) % 360.0 - 180.0
+        return d * self.m_per_deg_lon
+
+    def y_of_lat(self, lat: float | np.ndarray) -> np.ndarray:
+        """y [m] north of the anchor of latitudes [deg]."""
+        return (np.asarray(lat, dtype=float) - self.latitude_deg) * self.m_per_deg_lat
+
+    def to_xy(self, lon, lat) -> tuple[np.ndarray, np.ndarray]:
+        """(x, y) [m] of (lon, lat) [deg]."""
+        return self.x_of_lon(lon), self.y_of_lat(lat)
+
+    def to_lonlat(self, x, y) -> tuple[np.ndarray, np.ndarray]:
+        """(lon, lat) [deg] of local (x, y) [m]; lon in the anchor's convention."""
+        lon = self.longitude_deg + np.asarray(x, dtype=float) / self.m_per_deg_lon
+        lat = self.latitude_deg + np.asarray(y, dtype=float) / self.m_per_deg_lat
+        return lon, lat
+
+    def __repr__(self) -> str:
+        return f"LocalFrame(latitude_deg={self.latitude_deg}, longitude_deg={self.longitude_deg})"
+
+
+# ---------------------------------------------------------------------------------------
+# gridded current
+# ---------------------------------------------------------------------------------------
+def _regular(c: np.ndarray) -> bool:
+    if c.size < 2:
+        return True
+    step = np.diff(c)
+    mean = (c[-1] - c[0]) / (c.size - 1)
+    return bool(mean > 0 and np.all(np.abs(step - mean) <= _UNIFORM_RTOL * mean))
+
+
+class _Axis:
+    """Fractional-index look-up along one coordinate axis (uniform: arithmetic; else interp)."""
+
+    def __init__(self, name: str, coords: np.ndarray, stride: int) -> None:
+        self.name = name
+        self.coords = coords
+        self.n = coords.size
+        self.stride = stride
+        self.uniform = _regular(coords)
+        self.c0 = float(coords[0])
+        self.inv_step = (self.n - 1) / float(coords[-1] - coords[0]) if self.n > 1 else 0.0
+        self.index = np.arange(self.n, dtype=float)
+
+    def fractional(self, c: np.ndarray) -> np.ndarray:
+        """Fractional index, clipped to [0, n - 1] (constant beyond the ends)."""
+        if self.uniform:
+            f = np.subtract(c, self.c0)
+            f *= self.inv_step
+            return np.clip(f, 0.0, self.n - 1.0, out=f)
+        return np.interp(c, self.coords, self.index)
+
+    def split(self, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Lower node index (<= n - 2) and weight in [0, 1] of fractional indices."""
+        i = f.astype(np.intp)
+        np.minimum(i, self.n - 2, out=i)
+        return i, f - i
+
+
+class _Buffers:
+    """Scratch arrays of one particle count, reused across calls (kept small in cache)."""
+
+    def __init__(self, n: int, depth: int) -> None:
+        self.n = n
+        self.idx = np.empty(n, dtype=np.intp)
+        self.ib = np.empty(n, dtype=np.intp)
+        self.vals = [np.empty(n, dtype=np.complex128) for _ in range(depth + 1)]
+        self.w = [np.empty((n, 2)) for _ in range(depth)]
+
+
+class GriddedCurrent:
+    """A current field on a regular local x/y grid, optionally with depth and time axes.
+
+    Parameters
+    ----------
+    u, v:
+        East and north velocity [m/s], shape ``(nt,)?(nz,)? (ny, nx)``: the time axis first
+        if ``time_s`` is given, then the depth axis if ``depth_m`` is given, then y (north)
+        and x (east). Must be finite (the file reader fills NaN before, see the module
+        docstring).
+    x_m, y_m:
+        Increasing, uniformly spaced node coordinates [m] of the local frame.
+    depth_m:
+        Increasing node depths [m, positive down] (any spacing), or None: the field is the
+        same at every depth.
+    time_s:
+        Increasing node times [s since loss of contact] (any spacing), or None: steady.
+    source:
+        Name used in error messages (the file).
+    land:
+        Optional (ny, nx) boolean mask of land nodes (informational; the reader sets it).
+
+    ``velocity(positions, t)`` interpolates multilinearly: the lower node and weight along
+    each axis come from index arithmetic (``np.interp`` for irregular depth/time axes), the
+    2^k corner values are gathered with one ``np.take`` and blended pairwise
+    (``a + w (b - a)``, so a uniform field is reproduced exactly). Positions beyond the
+    horizontal grid or the depth range see the nearest edge value; a time outside
+    ``time_s`` raises ``ValueError``. When every particle has the same time (the usual case),
+    the two bracketing time slices are blended once on the grid and the interpolation is
+    spatial only. ``is_uniform`` is true when every node holds the same velocity, which lets
+    the drift kernel fold the field into the mean current once (nothing depends on time
+    then, so no time is checked). Scratch buffers are reused between calls: one instance
+    must not be called from several threads at once (processes are fine).
+    """
+
+    def __init__(
+        self,
+        u: np.ndarray,
+        v: np.ndarray,
+        x_m: Sequence[float] | np.ndarray,
+        y_m: Sequence[float] | np.ndarray,
+        depth_m: Sequence[float] | np.ndarray | None = None,
+        time_s: Sequence[float] | np.ndarray | None = None,
+        *,
+        source: str = "current",
+        land: np.ndarray | None = None,
+    ) -> None:
+        self.source = str(source)
+        xs = np.asarray(x_m, dtype=float)
+        ys = np.asarray(y_m, dtype=float)
+        zs = None if depth_m is None else np.asarray(depth_m, dtype=float)
+        ts = None if time_s is None else np.asarray(time_s, dtype=float)
+        for name, c, regular in (("x_m", xs, True), ("y_m", ys, True), ("depth_m", zs, False),
+                                 ("time_s", ts, False)):
+            if c is None:
+                continue
+            if c.ndim != 1 or c.size < 1 or not np.all(np.isfinite(c)):
+                raise ValueError(f"{self.source}: {name} must be a non-empty 1-D finite array")
+            if c.size > 1 and np.any(np.diff(c) <= 0):
+                raise ValueError(f"{self.source}: {name} must increase strictly")
+            if regular and not _regular(c):
+                raise ValueError(f"{self.source}: {name} must be uniformly spaced")
+        shape = (() if ts is None else (ts.size,)) + (() if zs is None else (zs.size,))
+        shape += (ys.size, xs.size)
+        uu = np.asarray(u, dtype=float)
+        vv = np.asarray(v, dtype=float)
+        if uu.shape != shape or vv.shape != shape:
+            raise ValueError(
+                f"{self.source}: u, v must have shape {shape} ((time,) (depth,) y, x), got "
+                f"{uu.shape}, {vv.shape}"
+            )
+        if not (np.all(np.isfinite(uu)) and np.all(np.isfinite(vv))):
+            raise ValueError(f"{self.source}: u, v must be finite (fill NaN cells first)")
+        if max(np.abs(uu).max(), np.abs(vv).max()) > 10.0:
+            raise ValueError(
+                f"{self.source}: |u|, |v| up to {max(np.abs(uu).max(), np.abs(vv).max()):.3g}"
+                " m/s, outside the allowed range [-10, 10] m/s (wrong units?)"
+            )
+        nt = 1 if ts is None else ts.size
+        nz = 1 if zs is None else zs.size
+        ny, nx = ys.size, xs.size
+        self.x_m, self.y_m, self.depth_m, self.time_s = xs, ys, zs, ts
+        self.shape4 = (nt, nz, ny, nx)
+        grid = np.stack([uu.reshape(self.shape4), vv.reshape(self.shape4)])  # (2, t, z, y, x)
+        self._grid = grid
+        self._grid.flags.writeable = False
+        self._flat = grid.reshape(2, -1)
+        # u + i v: one gather fetches both components; viewed as float64 the values are
+        # interleaved (u, v) pairs, blended with weights repeated pairwise
+        self._cgrid = np.ascontiguousarray(uu.reshape(self.shape4) + 1j * vv.reshape(self.shape4))
+        self._cflat = self._cgrid.reshape(-1)
+        self._buffers: dict[int, _Buffers] = {}
+        self.is_uniform = bool(np.ptp(uu) == 0.0 and np.ptp(vv) == 0.0)
+        """True when the field is the same at every node (then constant everywhere)."""
+        self.land = None if land is None else np.asarray(land, dtype=bool)
+        # axes: (name, axis, stride in the flat (t, z, y, x) array)
+        s_y, s_z, s_t = nx, nx * ny, nx * ny * nz
+        self._x = _Axis("x", xs, 1)
+        self._y = _Axis("y", ys, s_y)
+        self._z = None if nz == 1 else _Axis("depth", zs, s_z)
+        self._t = None if nt == 1 else _Axis("time", ts, s_t)
+        self._space = [a for a in (self._x, self._y, self._z) if a is not None and a.n > 1]
+        self._slab_size = nz * ny * nx
+        self._slab_key: float | None = None
+        self._slab: np.ndarray | None = None
+
+    # ------------------------------------------------------------------------------------
+    @property
+    def time_span_s(self) -> tuple[float, float] | None:
+        """First and last node time [s since loss of contact], None for a steady field."""
+        return None if self.time_s is None else (float(self.time_s[0]), float(self.time_s[-1]))
+
+    def velocity(self, positions: np.ndarray, t: float | np.ndarray) -> np.ndarray:
+        """(n, 2) velocities (u east, v north) [m/s] at positions (n, 3) and time(s) t [s]."""
+        pos = np.asarray(positions)
+        n = pos.shape[0]
+        out = np.empty((n, 2))
+        if self.is_uniform or n == 0:
+            out[:] = self._flat[:, 0]
+            return out
+        pool = self._pool(n)
+        idx = pool.idx
+        idx[:] = 0
+        axes: list[tuple[int, np.ndarray]] = []  # (stride, interleaved weights), x first
+        for k, a in enumerate(self._space):
+            c = pos[:, 0] if a is self._x else pos[:, 1] if a is self._y else -pos[:, 2]
+            i, w = a.split(a.fractional(c))
+            if a.stride != 1:
+                i *= a.stride
+            idx += i
+            np.copyto(pool.w[k], w[:, None])
+            axes.append((a.stride, pool.w[k].reshape(-1)))
+        flat = self._cflat
+        if self._t is not None:
+            tt = np.asarray(t, dtype=float)
+            t_lo, t_hi = (float(tt), float(tt)) if tt.ndim == 0 else (tt.min(), tt.max())
+            self._check_time(t_lo, t_hi)
+            if t_lo == t_hi and self._slab_size <= 20 * n:
+                flat = self._slab_at(t_lo)
+            else:
+                i, w = self._t.split(self._t.fractional(np.broadcast_to(tt, (n,))))
+                i *= self._t.stride
+                idx += i
+                k = len(axes)
+                np.copyto(pool.w[k], w[:, None])
+                axes.append((self._t.stride, pool.w[k].reshape(-1)))
+        self._blend(flat, idx, axes, len(axes) - 1, 0, 0, pool)
+        np.copyto(out, pool.vals[0].view(np.float64).reshape(n, 2))
+        return out
+
+    def _blend(self, flat, idx, axes, level, offset, slot, pool) -> None:
+        """Multilinear blend, depth first: pool.vals[slot] <- the field at the corner block
+        ``offset`` interpolated along axes[0..level] (pairwise a + w (b - a))."""
+        if level < 0:
+            if offset:
+                np.add(idx, offset, out=pool.ib)
+                np.take(flat, pool.ib, out=pool.vals[slot], mode="clip")
+            else:
+                np.take(flat, idx, out=pool.vals[slot], mode="clip")
+            return
+        stride, w2 = axes[level]
+        self._blend(flat, idx, axes, level - 1, offset, slot, pool)
+        self._blend(flat, idx, axes, level - 1, offset + stride, slot + 1, pool)
+        a = pool.vals[slot].view(np.float64)  # interleaved (u, v) pairs
+        b = pool.vals[slot + 1].view(np.float64)
+        b -= a
+        b *= w2
+        a += b
+
+    def _pool(self, n: int) -> _Buffers:
+        pool = self._buffers.get(n)
+        if pool is None:
+            if len(self._buffers) >= 4:  # a few particle counts (e.g. belief and targets)
+                self._buffers.pop(next(iter(self._buffers)))
+            pool = self._buffers[n] = _Buffers(n, 5)
+        return pool
+
+    def _check_time(self, t_lo: float, t_hi: float) -> None:
+        a, b = self.time_s[0], self.time_s[-1]
+        tol = 1e-6 * max(1.0, b - a)
+        if t_lo < a - tol or t_hi > b + tol:
+            raise ValueError(
+                f"{self.source}: covers t in [{a:g}, {b:g}] s after the loss of contact; "
+                f"asked for t in [{t_lo:g}, {t_hi:g}] s (fetch a longer time span)"
+            )
+
+    def _slab_at(self, t: float) -> np.ndarray:
+        """The (nz*ny*nx,) complex field at time t, blended from its two time slices
+        (cached for the last t)."""
+        if self._slab_key != t:
+            f = self._t.fractional(np.array([t]))
+            i, w = self._t.split(f)
+            lo, hi = self._cgrid[int(i[0])], self._cgrid[int(i[0]) + 1]
+            slab = hi - lo
+            slab *= float(w[0])
+            slab += lo
+            self._slab = slab.reshape(-1)
+            self._slab_key = t
+        return self._slab
+
+    # ------------------------------------------------------------------------------------
+    def check_covers(self, scenario: Scenario, label: str = "current_file") -> None:
+        """Raise ValueError unless the field covers the scenario's grid, last known depth and
+        (time-dependent fields) the span [0, horizon_s]; or if the start is on land."""
+        width, height = scenario.extent_m
+        where = f"{label}={self.source!r}"
+        for name, c, lo, hi in (("east", self.x_m, 0.0, width), ("north", self.y_m, 0.0, height)):
+            tol = 1e-3 * (c[1] - c[0]) if c.size > 1 else 0.0
+            if c[0] > lo + tol or c[-1] < hi - tol:
+                raise ValueError(
+                    f"{where} does not cover the search grid: it spans {c[0]:.0f}..{c[-1]:.0f} m"
+                    f" {name} of the grid's south-west corner, the grid {lo:.0f}..{hi:.0f} m "
+                    f"(anchor {scenario.latitude_deg} degN, {scenario.longitude_deg} degE)"
+                )
+        x0, y0, z0 = scenario.initial_position_m
+        if self.depth_m is not None and -z0 > self.depth_m[-1] + 1e-6:
+            raise ValueError(
+                f"{where} does not reach the last known depth {-z0:g} m: its deepest level "
+                f"is {self.depth_m[-1]:g} m (fetch deeper levels)"
+            )
+        if self.time_s is not None:
+            a, b = self.time_span_s
+            end = scenario.horizon_s
+            tol = 1e-6 * max(1.0, b - a)
+            if a > tol or b < end - tol:
+                raise ValueError(
+                    f"{where} does not cover the time span of the search: it holds t in "
+                    f"[{a:g}, {b:g}] s after loss_of_contact_time="
+                    f"{scenario.loss_of_contact_time!r}, the search needs [0, {end:g}] s"
+                )
+        if self.land is not None and self.land.any():
+            i = int(np.clip(np.rint((x0 - self.x_m[0]) / (self.x_m[1] - self.x_m[0])), 0,
+                            self.x_m.size - 1)) if self.x_m.size > 1 else 0
+            j = int(np.clip(np.rint((y0 - self.y_m[0]) / (self.y_m[1] - self.y_m[0])), 0,
+                            self.y_m.size - 1)) if self.y_m.size > 1 else 0
+            if self.land[j, i]:
+                raise ValueError(
+                    f"initial_position_m={scenario.initial_position_m!r} is on land in {where}"
+                    " (no valid current at any depth or time in its column)"
+                )
+
+    def __repr__(self) -> str:
+        return f"GriddedCurrent(shape={self.shape4}, source={self.source!r})"
+
+
+# ---------------------------------------------------------------------------------------
+# NetCDF plumbing
+# ---------------------------------------------------------------------------------------
+_HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def netcdf_engine(path: str | os.PathLike, label: str = "file") -> str:
+    """The xarray engine for a NetCDF file, from its signature (see the module docstring)."""
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            head = fh.read(8)
+            if head[:3] == b"CDF":
+                return "scipy"
+            for offset in (0, 512, 1024, 2048, 4096):  # HDF5 may sit after a user block
+                fh.seek(offset)
+                if fh.read(8) == _HDF5_SIGNATURE:
+                    break
+            else:
+                raise ValueError(
+                    f"{label}={str(p)!r}: not a NetCDF file (neither NetCDF3 'CDF' nor "
+                    "NetCDF4/HDF5 signature)"
+                )
+    except OSError as exc:
+        raise ValueError(f"{label}={str(p)!r}: cannot read the file: {exc}") from None
+    try:
+        import h5py  # noqa: F401
+    except ImportError:
+        raise ValueError(
+            f"{label}={str(p)!r} is a NetCDF4/HDF5 file; reading it needs h5py, which is not "
+            "installed: pip install 'h5netcdf[h5py]' (or convert the file to NetCDF3)"
+        ) from None
+    return "h5netcdf"
+
+
+def open_netcdf(path: str | os.PathLike, label: str = "file") -> xr.Dataset:
+    """Read a NetCDF file fully into memory with the right engine (CF decoding on)."""
+    import xarray as xr
+
+    engine = netcdf_engine(path, label)
+    try:
+        with xr.open_dataset(path, engine=engine) as ds:
+            return ds.load()
+    except Exception as exc:  # noqa: BLE001 - any backend failure becomes a clear ValueError
+        raise ValueError(f"{label}={str(path)!r}: cannot read NetCDF ({engine}): {exc}") from None
+
+
+def _variable(ds: xr.Dataset, names: Sequence[str], label: str, path: str) -> xr.DataArray:
+    for name in names:
+        if name in ds.data_vars:
+            return ds[name]
+    raise ValueError(
+        f"{label}={path!r}: no variable {' or '.join(repr(n) for n in names)}; the file has "
+        f"{sorted(map(str, ds.data_vars))}"
+    )
+
+
+def _dim(da: xr.DataArray, names: Sequence[str]) -> str | None:
+    for name in names:
+        if name in da.dims:
+            return name
+    return None
+
+
+def _standardise(
+    da: xr.DataArray, label: str, path: str, *, need_depth_time: bool
+) -> tuple[xr.DataArray, dict[str, str | None]]:
+    """Squeeze unknown size-1 dims, find lon/lat(/depth/time), order (time, depth, lat, lon)."""
+    dims = {
+        "lon": _dim(da, _LON_NAMES),
+        "lat": _dim(da, _LAT_NAMES),
+        "depth": _dim(da, _DEPTH_NAMES) if need_depth_time else None,
+        "time": _dim(da, _TIME_NAMES) if need_depth_time else None,
+    }
+    for key, names in (("lon", _LON_NAMES), ("lat", _LAT_NAMES)):
+        if dims[key] is None:
+            raise ValueError(
+                f"{label}={path!r}: variable {da.name!r} has no {' or '.join(names)} dimension "
+                f"(its dimensions are {list(da.dims)})"
+            )
+    known = {d for d in dims.values() if d is not None}
+    for d in list(da.dims):
+        if d not in known:
+            if da.sizes[d] != 1:
+                raise ValueError(
+                    f"{label}={path!r}: variable {da.name!r} has an unexpected dimension "
+                    f"{d!r} of size {da.sizes[d]}; expected {sorted(known)}"
+                )
+            da = da.isel({d: 0}, drop=True)
+    order = [dims[k] for k in ("time", "depth", "lat", "lon") if dims[k] is not None]
+    return da.transpose(*order), dims
+
+
+def _coords_ascending(
+    da: xr.DataArray, dim: str, label: str, path: str
+) -> tuple[xr.DataArray, np.ndarray]:
+    c = np.asarray(da[dim].values)
+    if c.dtype.kind not in "fiu":
+        raise ValueError(f"{label}={path!r}: coordinate {dim!r} is not numeric")
+    c = c.astype(float)
+    if not np.all(np.isfinite(c)):
+        raise ValueError(f"{label}={path!r}: coordinate {dim!r} has non-finite values")
+    if c.size > 1 and np.all(np.diff(c) < 0):
+        da = da.isel({dim: slice(None, None, -1)})
+        c = c[::-1]
+    if c.size > 1 and np.any(np.diff(c) <= 0):
+        raise ValueError(f"{label}={path!r}: coordinate {dim!r} is not strictly monotonic")
+    return da, c
+
+
+def _regularise(values: np.ndarray, axis: int, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Resample ``values`` along ``axis`` from nodes ``c`` onto a uniform grid of the finest
+    spacing (linear interpolation); a no-op for (nearly) regular nodes, whose spacing is made
+    exact."""
+    if c.size < 2:
+        return values, c
+    new = np.linspace(c[0], c[-1], c.size)
+    if _regular(c):
+        return values, new
+    step = float(np.diff(c).min())
+    m = int(math.floor((c[-1] - c[0]) / step + 1e-9)) + 1
+    new = c[0] + step * np.arange(m)
+    f = np.interp(new, c, np.arange(c.size, dtype=float))
+    i = np.minimum(f.astype(np.intp), c.size - 2)
+    w = f - i
+    shape = [1] * values.ndim
+    shape[axis] = m
+    w = w.reshape(shape)
+    lo = np.take(values, i, axis=axis)
+    hi = np.take(values, i + 1, axis=axis)
+    return lo + w * (hi - lo), new
+
+
+def _check_units(da: xr.DataArray, allowed: set[str], what: str, label: str, path: str) -> None:
+    units = da.attrs.get("units")
+    if units is not None and str(units).strip() not in allowed:
+        raise ValueError(
+            f"{label}={path!r}: variable {da.name!r} has units {units!r}; expected {what} "
+            f"({sorted(allowed)[0]!r})"
+        )
+
+
+def _file_key(path: str) -> tuple[str, int, int]:
+    st = os.stat(path)
+    return str(path), st.st_mtime_ns, st.st_size
+
+
+# ---------------------------------------------------------------------------------------
+# currents
+# ---------------------------------------------------------------------------------------
+def read_current(
+    path: str | os.PathLike,
+    frame: LocalFrame,
+    loss_of_contact_time: str | None = None,
+    *,
+    label: str = "current_file",
+) -> GriddedCurrent:
+    """A :class:`GriddedCurrent` from a CMEMS-style NetCDF file (``uo``, ``vo``).
+
+    ``frame`` maps lon/lat to x/y; ``loss_of_contact_time`` (ISO 8601, UTC if no zone) is
+    t = 0 and is required when the file has more than one time step. NaN cells are filled
+    as the module docstring says. Does not check coverage of a scenario
+    (:meth:`GriddedCurrent.check_covers` does).
+    """
+    path = str(path)
+    ds = open_netcdf(path, label)
+    u = _variable(ds, ("uo",), label, path)
+    v = _variable(ds, ("vo",), label, path)
+    if u.dims != v.dims or u.shape != v.shape:
+        raise ValueError(
+            f"{label}={path!r}: uo and vo differ in dimensions: {u.dims} {u.shape} vs "
+            f"{v.dims} {v.shape}"
+        )
+    for da in (u, v):
+        _check_units(da, _VELOCITY_UNITS, "m/s", label, path)
+    u, dims = _standardise(u, label, path, need_depth_time=True)
+    v, _ = _standardise(v, label, path, need_depth_time=True)
+
+    depth = times = None
+    if dims["time"] is not None:
+        tvals = np.asarray(u[dims["time"]].values)
+        if tvals.dtype.kind != "M":
+            raise ValueError(
+                f"{label}={path!r}: coordinate 'time' is not a CF date-time (units like "
+                f"'hours since 1950-01-01'); got dtype {tvals.dtype}"
+            )
+        if tvals.size > 1 and np.any(np.diff(tvals) <= np.timedelta64(0, "ns")):
+            raise ValueError(f"{label}={path!r}: coordinate 'time' is not strictly increasing")
+        if tvals.size > 1:
+            if loss_of_contact_time is None:
+                raise ValueError(
+                    f"{label}={path!r} has {tvals.size} time steps ({tvals[0]} .. {tvals[-1]})"
+                    ": set loss_of_contact_time (ISO 8601, e.g. '2024-06-01T06:00:00Z') to "
+                    "place the loss of contact in it"
+                )
+            t_loc = parse_utc(loss_of_contact_time)
+            times = (tvals - t_loc) / np.timedelta64(1, "s")
+    if dims["depth"] is not None:
+        ddim = dims["depth"]
+        u, depth = _coords_ascending(u, ddim, label, path)
+        v, _ = _coords_ascending(v, ddim, label, path)
+        if str(u[ddim].attrs.get("positive", "down")).lower() == "up":
+            raise ValueError(
+                f"{label}={path!r}: depth is positive up; expected positive down (CMEMS)"
+            )
+        if depth[0] < -1e-6:
+            raise ValueError(f"{label}={path!r}: depth {depth[0]} < 0; expected positive down")
+    u, lat = _coords_ascending(u, dims["lat"], label, path)
+    v, _ = _coords_ascending(v, dims["lat"], label, path)
+    u, lon = _coords_ascending(u, dims["lon"], label, path)
+    v, _ = _coords_ascending(v, dims["lon"], label, path)
+    lon_rel = (lon - frame.longitude_deg + 180.0) % 360.0 - 180.0
+    if lon_rel.size > 1 and np.any(np.diff(lon_rel) <= 0):
+        raise ValueError(
+            f"{label}={path!r}: longitudes wrap around the anti-meridian of the anchor"
+        )
+    x = lon_rel * frame.m_per_deg_lon
+    y = frame.y_of_lat(lat)
+
+    nt = u.sizes[dims["time"]] if dims["time"] is not None else 1
+    nz = 1 if depth is None else depth.size
+    shape4 = (nt, nz, lat.size, lon.size)
+    uu = np.array(u.values, dtype=float).reshape(shape4)
+    vv = np.array(v.values, dtype=float).reshape(shape4)
+    tvals = None if dims["time"] is None else np.asarray(u[dims["time"]].values)
+    uu, vv, land = _fill_current(uu, vv, label, path, tvals)
+    # a regular horizontal grid (CMEMS grids are regular already: then only exact spacing)
+    uu, x_new = _regularise(uu, 3, x)
+    vv, _ = _regularise(vv, 3, x)
+    land_f, _ = _regularise(land.astype(float), 1, x)
+    uu, y_new = _regularise(uu, 2, y)
+    vv, _ = _regularise(vv, 2, y)
+    land_f, _ = _regularise(land_f, 0, y)
+    keep = (nt,) if times is not None else ()
+    keep += (nz,) if depth is not None else ()
+    shape = keep + (y_new.size, x_new.size)
+    return GriddedCurrent(
+        uu.reshape(shape), vv.reshape(shape), x_new, y_new, depth, times, source=path,
+        land=land_f > 0.5,
+    )
+
+
+def _fill_current(uu, vv, label, path, tvals):
+    """Fill NaN below the sea floor from above, zero on land; error on empty time steps."""
+    valid = np.isfinite(uu) & np.isfinite(vv)
+    if not valid.any():
+        raise ValueError(f"{label}={path!r}: uo/vo hold no valid (non-NaN) values")
+    empty = ~valid.any(axis=(1, 2, 3))
+    if empty.any():
+        k = int(np.argmax(empty))
+        when = f" ({tvals[k]})" if tvals is not None else ""
+        raise ValueError(
+            f"{label}={path!r}: time step {k}{when} holds no valid uo/vo values (missing data)"
+        )
+    uu = np.where(valid, uu, np.nan)
+    vv = np.where(valid, vv, np.nan)
+    nz = uu.shape[1]
+    for k in range(1, nz):  # downwards: from the level above
+        hole = np.isnan(uu[:, k]) & ~np.isnan(uu[:, k - 1])
+        uu[:, k][hole] = uu[:, k - 1][hole]
+        vv[:, k][hole] = vv[:, k - 1][hole]
+    for k in range(nz - 2, -1, -1):  # upwards, for a column whose top levels are missing
+        hole = np.isnan(uu[:, k]) & ~np.isnan(uu[:, k + 1])
+        uu[:, k][hole] = uu[:, k + 1][hole]
+        vv[:, k][hole] = vv[:, k + 1][hole]
+    land = ~valid.any(axis=(0, 1))  # (ny, nx): no valid value at any depth or time
+    uu = np.nan_to_num(uu, nan=0.0)
+    vv = np.nan_to_num(vv, nan=0.0)
+    return uu, vv, land
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_current(key, lat0: float, lon0: float, loc: str | None) -> GriddedCurrent:
+    return read_current(key[0], LocalFrame(lat0, lon0), loc)
+
+
+def current_from_scenario(scenario: Scenario) -> GriddedCurrent | None:
+    """The scenario's file current (cached per file, anchor and loss-of-contact time), checked
+    to cover its grid, start depth and time span; None without ``current_file``."""
+    if scenario.current_file is None:
+        return None
+    path = scenario.current_file
+    try:
+        key = _file_key(path)
+    except OSError as exc:
+        raise ValueError(f"current_file={path!r}: cannot read the file: {exc}") from None
+    cur = _cached_current(key, scenario.latitude_deg, scenario.longitude_deg,
+                          scenario.loss_of_contact_time)
+    cur.check_covers(scenario)
+    return cur
+
+
+# ---------------------------------------------------------------------------------------
+# bathymetry
+# ---------------------------------------------------------------------------------------
+def read_bathymetry(
+    path: str | os.PathLike, frame: LocalFrame, *, label: str = "bathymetry_file"
+) -> BathymetrySeabed:
+    """A :class:`~subsearch_env.ocean.BathymetrySeabed` from a GEBCO NetCDF grid.
+
+    ``elevation`` [m, negative below sea level] on ``lat``/``lon`` (or ``latitude`` /
+    ``longitude``); depth = -elevation; land (elevation >= 0) strands particles at the
+    surface; NaN is an error.
+    """
+    path = str(path)
+    ds = open_netcdf(path, label)
+    da = _variable(ds, ("elevation",), label, path)
+    _check_units(da, {"m", "meters", "metres", "meter", "metre"}, "metres", label, path)
+    da, dims = _standardise(da, label, path, need_depth_time=False)
+    da, lat = _coords_ascending(da, dims["lat"], label, path)
+    da, lon = _coords_ascending(da, dims["lon"], label, path)
+    if lat.size < 2 or lon.size < 2:
+        raise ValueError(f"{label}={path!r}: needs at least 2 x 2 grid nodes, got {da.shape}")
+    elev = np.array(da.values, dtype=float)
+    if not np.all(np.isfinite(elev)):
+        bad = int((~np.isfinite(elev)).sum())
+        raise ValueError(
+            f"{label}={path!r}: elevation has {bad} NaN/missing cells (GEBCO grids have none;"
+            " is this the right file?)"
+        )
+    depth = -elev
+    if depth.max() > MAX_TABLE_DEPTH_M:
+        raise ValueError(
+            f"{label}={path!r}: depths up to {depth.max():g} m exceed {MAX_TABLE_DEPTH_M:g} m"
+        )
+    if depth.max() <= 0.0:
+        raise ValueError(f"{label}={path!r}: the grid is all land (elevation >= 0)")
+    lon_rel = (lon - frame.longitude_deg + 180.0) % 360.0 - 180.0
+    x = lon_rel * frame.m_per_deg_lon
+    y = frame.y_of_lat(lat)
+    depth, x = _regularise(depth, 1, x)
+    depth, y = _regularise(depth, 0, y)
+    return BathymetrySeabed(depth, x, y, allow_land=True)
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_bathymetry(key, lat0: float, lon0: float) -> BathymetrySeabed:
+    return read_bathymetry(key[0], LocalFrame(lat0, lon0))
+
+
+def bathymetry_from_scenario(scenario: Scenario) -> BathymetrySeabed:
+    """The scenario's ``bathymetry_file`` as a seabed (cached), checked to cover the grid."""
+    path = scenario.bathymetry_file
+    if path is None:
+        raise ValueError("bathymetry_file=None: the scenario has no bathymetry file")
+    try:
+        key = _file_key(path)
+    except OSError as exc:
+        raise ValueError(f"bathymetry_file={path!r}: cannot read the file: {exc}") from None
+    bed = _cached_bathymetry(key, scenario.latitude_deg, scenario.longitude_deg)
+    width, height = scenario.extent_m
+    for name, c, hi in (("east", bed.x_m, width), ("north", bed.y_m, height)):
+        tol = 1e-3 * (c[1] - c[0])
+        if c[0] > tol or c[-1] < hi - tol:
+            raise ValueError(
+                f"bathymetry_file={path!r} does not cover the search grid: it spans "
+                f"{c[0]:.0f}..{c[-1]:.0f} m {name} of the grid's south-west corner, the grid "
+                f"0..{hi:.0f} m (anchor {scenario.latitude_deg} degN, "
+                f"{scenario.longitude_deg} degE)"
+            )
+    return bed
+
+
+# ---------------------------------------------------------------------------------------
+# temperature / salinity profiles
+# ---------------------------------------------------------------------------------------
+def read_profile(
+    path: str | os.PathLike,
+    latitude_deg: float,
+    longitude_deg: float,
+    *,
+    label: str = "profile_file",
+) -> DensityProfile:
+    """A :class:`~subsearch_env.ocean.DensityProfile` from a CSV or NetCDF T/S profile
+    (formats in the module docstring), by TEOS-10 at the given location."""
+    path = str(path)
+    depth, temp, salt, potential = (
+        _profile_csv(path, label) if path.lower().endswith(".csv") else _profile_nc(path, label)
+    )
+    order = np.argsort(depth)
+    depth, temp, salt = depth[order], temp[order], salt[order]
+    if depth.size < 1 or np.any(np.diff(depth) <= 0):
+        raise ValueError(f"{label}={path!r}: depths must be distinct, got {depth.tolist()}")
+    if depth[0] < 0:
+        raise ValueError(f"{label}={path!r}: depth {depth[0]} < 0; expected positive down")
+    if depth[0] > 0:  # hold the shallowest values up to the surface
+        depth = np.concatenate([[0.0], depth])
+        temp = np.concatenate([[temp[0]], temp])
+        salt = np.concatenate([[salt[0]], salt])
+    if depth.size < 2:
+        raise ValueError(f"{label}={path!r}: needs at least 2 depth levels")
+    if potential:
+        import gsw
+
+        p = gsw.p_from_z(-depth, latitude_deg)
+        sa = gsw.SA_from_SP(salt, p, longitude_deg, latitude_deg)
+        ct = gsw.CT_from_pt(sa, temp)
+        temp = np.asarray(gsw.t_from_CT(sa, ct, p), dtype=float)
+    try:
+        return DensityProfile(depth, temp, salt, latitude_deg, longitude_deg)
+    except ValueError as exc:
+        raise ValueError(f"{label}={path!r}: {exc}") from None
+
+
+def _profile_csv(path: str, label: str):
+    try:
+        with open(path, newline="") as fh:
+            lines = [ln for ln in fh if ln.strip() and not ln.lstrip().startswith("#")]
+    except OSError as exc:
+        raise ValueError(f"{label}={path!r}: cannot read the file: {exc}") from None
+    rows = list(csv.reader(lines))
+    if not rows:
+        raise ValueError(f"{label}={path!r}: empty CSV")
+    header = [h.strip() for h in rows[0]]
+    temp_col = "temperature_c" if "temperature_c" in header else "potential_temperature_c"
+    need = ("depth_m", temp_col, "salinity_psu")
+    missing = [c for c in need if c not in header]
+    if missing:
+        raise ValueError(
+            f"{label}={path!r}: missing column(s) {missing}; expected depth_m, salinity_psu and"
+            f" temperature_c (in-situ) or potential_temperature_c; the header is {header}"
+        )
+    cols = [header.index(c) for c in need]
+    data = []
+    for k, row in enumerate(rows[1:], start=2):
+        try:
+            data.append([float(row[c]) for c in cols])
+        except (ValueError, IndexError):
+            raise ValueError(f"{label}={path!r}: data row {k}: {row} is not numeric") from None
+    a = np.array(data, dtype=float).reshape(-1, 3)
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{label}={path!r}: non-finite values in the profile")
+    return a[:, 0], a[:, 1], a[:, 2], temp_col == "potential_temperature_c"
+
+
+def _profile_nc(path: str, label: str):
+    ds = open_netcdf(path, label)
+    t = _variable(ds, ("thetao",), label, path)
+    s = _variable(ds, ("so",), label, path)
+    out = []
+    for da in (t, s):
+        ddim = _dim(da, _DEPTH_NAMES)
+        if ddim is None:
+            raise ValueError(
+                f"{label}={path!r}: variable {da.name!r} has no 'depth' dimension "
+                f"(its dimensions are {list(da.dims)})"
+            )
+        other = [d for d in da.dims if d != ddim]
+        vals = np.array(da.transpose(ddim, *other).values, dtype=float).reshape(da.sizes[ddim], -1)
+        with np.errstate(invalid="ignore"):
+            n_ok = np.isfinite(vals).sum(axis=1)
+            mean = np.where(n_ok > 0, np.nansum(vals, axis=1) / np.maximum(n_ok, 1), np.nan)
+        out.append((np.asarray(da[ddim].values, dtype=float), mean))
+    (dt, tm), (ds_, sm) = out
+    if dt.shape != ds_.shape or not np.array_equal(dt, ds_):
+        raise ValueError(f"{label}={path!r}: thetao and so are on different depth levels")
+    ok = np.isfinite(tm) & np.isfinite(sm)
+    if not ok.any():
+        raise ValueError(f"{label}={path!r}: thetao/so hold no valid values")
+    return dt[ok], tm[ok], sm[ok], True
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_profile(key, lat: float, lon: float) -> DensityProfile:
+    return read_profile(key[0], lat, lon)
+
+
+def profile_from_scenario(scenario: Scenario) -> DensityProfile:
+    """The density profile of ``scenario.profile_file`` at the scenario's anchor (cached)."""
+    path = scenario.profile_file
+    if path is None:
+        raise ValueError("profile_file=None: the scenario has no profile file")
+    try:
+        key = _file_key(path)
+    except OSError as exc:
+        raise ValueError(f"profile_file={path!r}: cannot read the file: {exc}") from None
+    return _cached_profile(key, scenario.latitude_deg, scenario.longitude_deg)
+
+
+__all__ = [
+    "GriddedCurrent",
+    "LocalFrame",
+    "bathymetry_from_scenario",
+    "current_from_scenario",
+    "netcdf_engine",
+    "open_netcdf",
+    "profile_from_scenario",
+    "read_bathymetry",
+    "read_current",
+    "read_profile",
+]
+
