@@ -1,18 +1,29 @@
 """subsearch-env: reinforcement-learning environments for the search for a lost submersible.
 
 ``import subsearch_env`` registers the Gymnasium id ``subsearch/SubSearch-v0`` (with a native
-``vector_entry_point``). The library's public names:
+``vector_entry_point``) and the PettingZoo id ``subsearch/MultiSonar-v0`` in PettingZoo's
+registry (``pettingzoo.make("parallel", "subsearch/MultiSonar-v0")``, or ``"aec"``; PettingZoo
+has no ``"module:id"`` auto-import, so import ``subsearch_env`` first). The library's public
+names:
 
 - :class:`Scenario`, :func:`load_scenario`, :func:`list_scenarios`: model parameters.
 - :class:`SubSearchEnv`: the Gymnasium single-sonar environment.
 - :class:`SubSearchVectorEnv`: its native batched vector environment.
+- :func:`parallel_env`, :func:`env`: the PettingZoo multi-sonar environment (parallel and
+  AEC), :class:`~subsearch_env.multi.MultiSonarEnv`. Note: the package attribute ``env`` is
+  this AEC factory, not the module ``subsearch_env/env.py`` (import from that module with
+  ``from subsearch_env.env import ...``).
 - ``subsearch_env.sb3.SB3VecEnv``: a Stable-Baselines3 ``VecEnv`` (imports torch; not loaded
-  here).
+  here); ``subsearch_env.sb3_multi.ParameterSharingVecEnv``: the K sonars as SB3 sub-envs
+  (one shared policy; also not loaded here).
 """
 
+import pettingzoo
 from gymnasium.envs.registration import register, registry
 
 from .env import SubSearchEnv
+from .multi import ENV_ID as MULTI_ENV_ID
+from .multi import env, parallel_env
 from .scenario import Scenario, list_scenarios, load_scenario
 from .vector import SubSearchVectorEnv
 
@@ -22,8 +33,10 @@ __all__ = [
     "Scenario",
     "SubSearchEnv",
     "SubSearchVectorEnv",
+    "env",
     "list_scenarios",
     "load_scenario",
+    "parallel_env",
 ]
 
 ENV_ID = "subsearch/SubSearch-v0"
@@ -37,3 +50,12 @@ if ENV_ID not in registry:
         # default scenario never reaches it before the env truncates itself at the horizon.
         max_episode_steps=load_scenario("benchmark").horizon_steps,
     )
+
+# PettingZoo's registry (recent versions: `pettingzoo.register`; older ones have none: skip).
+if hasattr(pettingzoo, "register"):
+    if MULTI_ENV_ID not in pettingzoo.parallel_registry:
+        pettingzoo.register(
+            "parallel", MULTI_ENV_ID, entry_point="subsearch_env.multi:parallel_env"
+        )
+    if MULTI_ENV_ID not in pettingzoo.aec_registry:
+        pettingzoo.register("aec", MULTI_ENV_ID, entry_point="subsearch_env.multi:env")
