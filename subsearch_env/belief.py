@@ -234,14 +234,14 @@ def _pmf_rows(lam: np.ndarray, kmax: int) -> np.ndarray:
 
 
 @lru_cache(maxsize=16)
-def _inverse_counts(nx: int, ny: int) -> np.ndarray | None:
+def _inverse_counts(nx: int, ny: int, limit: int = _MAX_COUNT_TABLE) -> np.ndarray | None:
     """1 / N_k for every centre: (ny, nx, nx + ny - 1), 0 where N_k = 0; None if too big.
 
     N_k(cx, cy) = sum_m a_m(cx) b_{k-m}(cy), with a_m the number of columns at |dx| = m
     (1 for m = 0, else [m <= cx] + [m <= nx - 1 - cx]) and b likewise for rows.
     """
     n_k = nx + ny - 1
-    if nx * ny * n_k > _MAX_COUNT_TABLE:
+    if nx * ny * n_k > limit:
         return None
 
     def side(n: int) -> np.ndarray:

@@ -31,7 +31,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .belief import ParticleBelief, PoissonBelief, poisson_lambda, poisson_prior
+from . import kernels
+from .belief import ParticleBelief, _inverse_counts, _pmf_row, _pmf_rows, poisson_lambda
 from .drift import DriftModel, DriftState
 from .economics import normalised_costs
 from .episodes import Episode, EpisodeBank
@@ -48,7 +49,7 @@ def _choice(name: str, value: object, allowed: tuple[str, ...]) -> None:
         raise ValueError(f"{name}={value!r} is not one of {list(allowed)}")
 
 
-def _count(name: str, value: object, lo: int, hi: int) -> int:
+def check_count(name: str, value: object, lo: int, hi: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
         raise ValueError(f"{name}={value!r} is outside the allowed range [{lo}, {hi}]")
     return int(value)
@@ -86,9 +87,9 @@ class SearchCore:
         if not isinstance(travel_cost, (bool, np.bool_)):
             raise ValueError(f"travel_cost={travel_cost!r}: expected true or false")
         self.scenario = s = scenario
-        self.n_envs = B = _count("n_envs", n_envs, 1, 1_000_000)
-        self.n_sonars = K = _count("n_sonars", n_sonars, 1, 1024)
-        self.n_targets = T = _count("n_targets", n_targets, 1, 1024)
+        self.n_envs = B = check_count("n_envs", n_envs, 1, 1_000_000)
+        self.n_sonars = K = check_count("n_sonars", n_sonars, 1, 1024)
+        self.n_targets = T = check_count("n_targets", n_targets, 1, 1024)
         self.action_mode = action_mode
         self.reward_mode = reward_mode
         self.travel_cost = bool(travel_cost)
@@ -120,7 +121,6 @@ class SearchCore:
         self.belief = np.zeros((B, C))  # what the searchers see: mean of undetected targets'
         self.target_belief = np.zeros((B, T, C))
         self._targets_xy = np.zeros((B, T, len(self._times), 2))
-        self._on_grid = np.ones((B, T))  # belief mass on the grid (particle mode)
         if self.fixed_time:
             self._target_seq = np.full((B, H + 1, T), -1, dtype=np.int64)
         if self.particle:
@@ -131,11 +131,19 @@ class SearchCore:
             self._pf_rows = np.arange(B * T).reshape(B, T)
             self._ppe = P * T  # particles per environment
         else:
-            self.poisson = PoissonBelief(self.grid, s.t0_s, s.poisson_mp, batch_size=B)
+            self.survival = np.ones((B, C))  # product of (1 - q) over each cell's looks
             self._forecast = np.zeros((B, len(self._times), 2))
+            self._inv_counts = _inverse_counts(self.nx, self.ny, limit=50_000_000)
+            if self._inv_counts is None:
+                raise ValueError(
+                    f"grid_shape={s.grid_shape}: too large for the Poisson belief "
+                    "(nx * ny * (nx + ny - 1) must be at most 5e7)"
+                )
+            self._n_k = self.nx + self.ny - 1
             if self.fixed_time:
                 self._centre_seq = np.zeros((B, H + 1, 2), dtype=np.int64)  # (ix, iy)
-                self._lam_seq = poisson_lambda(self._times[1:], s.t0_s, s.poisson_mp)
+                lam = poisson_lambda(self._times[1:], s.t0_s, s.poisson_mp)
+                self._pmf_seq = np.stack([_pmf_row(float(v), self._n_k - 1) for v in lam])
 
     # ------------------------------------------------------------------ setup
     def _setup_platforms(self, equipment) -> None:
@@ -186,8 +194,8 @@ class SearchCore:
             ep = self.bank.next(int(b))
             self.episodes[b] = ep
             self._targets_xy[b] = ep.targets_xy
-            x0, y0, _ = ep.scenario.initial_position_m
-            self.sonar_cell[b] = self.grid.label_of(*self.grid.nearest_cell(x0, y0))
+            start = ep.scenario.sonar_start_m or ep.scenario.initial_position_m[:2]
+            self.sonar_cell[b] = self.grid.label_of(*self.grid.nearest_cell(*start))
             if self.particle:
                 self._reset_particles(int(b), ep)
             else:
@@ -200,12 +208,12 @@ class SearchCore:
         self.off_grid[envs] = False
         self.track[envs] = self.sonar_cell[envs, None, :]
         if not self.particle:
-            self.poisson.reset(envs)
+            self.survival[envs] = 1.0
         if self.fixed_time:
             self._precompute(envs)
         self.target_cell[envs] = self._targets_at(envs)
-        self.target_belief[envs] = self._predict(envs)
-        self._combine(envs)
+        no_look = np.zeros((self.n_envs, self.n_sonars), dtype=np.int64)
+        self._update_belief(no_look, np.ones((self.n_envs, self.n_sonars)), envs)
 
     def _reset_particles(self, b: int, ep: Episode) -> None:
         """A fresh cloud of P particles per target, drifted from t = 0 to t0."""
@@ -255,39 +263,57 @@ class SearchCore:
             return self._target_seq[envs, k]
         return self._cells_or_off(self._interp_envs(self._targets_xy[envs], envs))
 
-    def _predict(self, envs: np.ndarray) -> np.ndarray:
-        """(E, T, C): each target's belief at the envs' current times, before this step's
-        looks."""
-        if self.particle:
-            pre = self.pf.grid().reshape(self.n_envs, self.n_targets, self.n_cells)
-            outside = self.pf.outside_mass.reshape(self.n_envs, self.n_targets)
-            self._on_grid[envs] = 1.0 - outside[envs]
-            return pre[envs]
-        s = self.scenario
+    def _poisson_inputs(self) -> tuple[np.ndarray, np.ndarray]:
+        """pmf rows (B, n_k) and centre cells (B, 2) of every env's prior at its time."""
         if self.fixed_time:
-            k = np.minimum(self.steps[envs], self.horizon)
-            cx, cy = self._centre_seq[envs, k].T
-            prior = poisson_prior(self.grid, cx, cy, self._lam_seq[k]).reshape(len(envs), -1)
-        else:
-            t = self.time_s[envs]
-            c = self._interp_envs(self._forecast[envs], envs)
-            cx, cy = self.grid.nearest_cell(c[:, 0], c[:, 1])
-            lam = poisson_lambda(t, s.t0_s, s.poisson_mp)
-            prior = poisson_prior(self.grid, cx, cy, lam).reshape(len(envs), -1)
-        post = prior * self.poisson._s[envs]
-        total = post.sum(axis=1, keepdims=True)
-        # Every cell with prior mass searched with q = 1: fall back to the prior.
-        post = np.where(total > 0, post / np.where(total > 0, total, 1.0), prior)
-        return np.broadcast_to(post[:, None, :], (len(envs), self.n_targets, self.n_cells))
+            k = np.minimum(self.steps, self.horizon)
+            return self._pmf_seq[k], self._centre_seq[np.arange(self.n_envs), k]
+        s = self.scenario
+        envs = np.arange(self.n_envs)
+        c = self._interp_envs(self._forecast, envs)
+        cx, cy = self.grid.nearest_cell(c[:, 0], c[:, 1])
+        lam = poisson_lambda(np.maximum(self.time_s, s.t0_s), s.t0_s, s.poisson_mp)
+        pmf = np.broadcast_to(_pmf_rows(lam, self._n_k - 1), (self.n_envs, self._n_k))
+        return np.ascontiguousarray(pmf), np.stack([cx, cy], axis=1)
 
-    def _combine(self, envs: np.ndarray) -> None:
-        """Observation belief: the mean of the undetected targets' beliefs."""
-        if self.n_targets == 1:
-            self.belief[envs] = self.target_belief[envs, 0]
-            return
-        alive = ~self.found[envs]
-        n = np.maximum(alive.sum(axis=1, keepdims=True), 1)
-        self.belief[envs] = (self.target_belief[envs] * alive[..., None]).sum(axis=1) / n
+    def _update_belief(self, dest: np.ndarray, factor: np.ndarray, envs=None) -> np.ndarray:
+        """Predict every target's belief to the current times, apply the looks (cells
+        ``dest`` with factors 1 - q) and store the posteriors; ``envs``: only those rows
+        are stored (a reset). Returns (B, T) the probability that the looks detect each
+        target under the predicted belief."""
+        B, T, C = self.n_envs, self.n_targets, self.n_cells
+        if self.particle:
+            post = np.empty((B * T, C))
+            pos = self.pf.state.position
+            swept, ess = kernels.particle_step(
+                pos[:, 0], pos[:, 1], self.pf._w, T, dest, factor,
+                self.scenario.cell_size_m, self.nx, self.ny, post,
+            )
+            swept = swept.reshape(B, T)
+            low = ess < self.scenario.resample_threshold * self.n_particles
+            if low.any():
+                rngs = [ep.belief_rng for ep in self.episodes for _ in range(T)]
+                self.pf.maybe_resample(rngs)
+            post = post.reshape(B, T, C)
+        else:
+            pmf, centres = self._poisson_inputs()
+            post = np.empty((B, C))
+            survival = self.survival if envs is None else self.survival.copy()
+            swept = kernels.poisson_step(pmf, centres, self._inv_counts, survival, dest, factor,
+                                         post)
+            if envs is None:
+                self.survival = survival
+            swept = np.repeat(swept[:, None], T, axis=1)
+            post = np.broadcast_to(post[:, None, :], (B, T, C))
+        rows = slice(None) if envs is None else envs
+        self.target_belief[rows] = post[rows]
+        if T == 1:
+            self.belief[rows] = post[rows, 0]
+        else:
+            alive = ~self.found[rows]
+            n = np.maximum(alive.sum(axis=1, keepdims=True), 1)
+            self.belief[rows] = (post[rows] * alive[..., None]).sum(axis=1) / n
+        return swept
 
     # ------------------------------------------------------------------ step
     def action_masks(self, k: int = 0) -> np.ndarray:
@@ -304,13 +330,13 @@ class SearchCore:
             rewards (B, K), terminated (B,), truncated (B,), detected_now (B, T).
         """
         s = self.scenario
-        B, K, T, C = self.n_envs, self.n_sonars, self.n_targets, self.n_cells
+        B, K, T = self.n_envs, self.n_sonars, self.n_targets
         envs = np.arange(B)
         if self.action_mode == "move":
             dest = self._move_dest[self.sonar_cell, actions]
             self.off_grid = self._move_off[self.sonar_cell, actions]
         else:
-            dest = actions
+            dest = np.array(actions, dtype=np.int64)  # a copy: the sonar state must not alias
         if self.fixed_time:
             duration = np.full(B, s.step_s)
         else:
@@ -328,20 +354,11 @@ class SearchCore:
         if self.particle:
             self._drift_particles(duration)
         self.target_cell = self._targets_at(envs)
-        pre = self._predict(envs)  # (B, T, C)
 
-        # The team's looks: miss[b, c] = product of (1 - q) over the looks at cell c.
-        look_q = np.where(in_time[:, None], self.q, 0.0)  # a sweep ending too late: no look
-        miss = np.ones((B, C))
-        if K == 1:
-            miss[envs, dest[:, 0]] = 1.0 - look_q[:, 0]
-        else:
-            np.multiply.at(miss, (np.repeat(envs, K), dest.ravel()), (1.0 - look_q).ravel())
+        # Detection: target t is found if a look covers its cell and succeeds; a sweep that
+        # would end after the horizon is no look.
+        look_q = np.where(in_time[:, None], self.q, 0.0)
         alive = ~self.found
-        swept = (pre * (1.0 - miss)[:, None, :]).sum(axis=2)  # (B, T)
-        p_detect = swept * self._on_grid * alive
-
-        # Detection: target t is found if a look covers its cell and succeeds.
         hit = self.target_cell[:, :, None] == dest[:, None, :]  # (B, T, K)
         if (self.q < 1.0).any():
             u = np.stack([self.episodes[b].detect_rng.random((T, K)) for b in range(B)])
@@ -351,16 +368,8 @@ class SearchCore:
         detected = hit.any(axis=2) & alive
         self.found |= detected
 
-        # Bayes update with every look. In particle mode every particle of a cell gets that
-        # cell's factor, so the histogram of the reweighted cloud is pre * miss, renormalised.
-        if self.particle:
-            self._weigh_particles(dest, look_q)
-        else:
-            self.poisson._s *= miss
-        post = pre * miss[:, None, :]
-        total = post.sum(axis=2, keepdims=True)
-        self.target_belief = np.where(total > 0, post / np.where(total > 0, total, 1.0), pre)
-        self._combine(envs)
+        # The belief: predicted to t', then Bayes with every look of the team.
+        p_detect = self._update_belief(dest, 1.0 - look_q) * alive
         p_any = np.minimum(p_detect.sum(axis=1), 1.0)
         self.prob_success = 1.0 - (1.0 - self.prob_success) * (1.0 - p_any)
 
@@ -393,11 +402,3 @@ class SearchCore:
                 self.drift.advance(part, float(duration[b]), self.episodes[b].belief_rng, dt_s=dt)
                 state.put(idx, part)
         self.pf.positions_changed()
-
-    def _weigh_particles(self, dest: np.ndarray, look_q: np.ndarray) -> None:
-        """Particle weights times (1 - q) per look; each env resamples from its own stream."""
-        rows = np.repeat(dest, self.n_targets, axis=0)  # (B*T, K): a target's filter sees all
-        q = np.repeat(look_q, self.n_targets, axis=0)
-        self.pf.update(rows, q, check=False)
-        rngs = [ep.belief_rng for ep in self.episodes for _ in range(self.n_targets)]
-        self.pf.maybe_resample(rngs)

@@ -28,7 +28,9 @@ def build_core(scenario, n_envs: int, n_sonars: int, kwargs: dict[str, Any]) -> 
 
 
 def info_arrays(core: SearchCore, sonar: int = 0) -> dict[str, np.ndarray]:
-    """The documented ``info`` of every environment (leading axis B), seen from ``sonar``."""
+    """The documented ``info`` of every environment (leading axis B), seen from ``sonar``;
+    fresh arrays (a later reset must not change an info already returned)."""
+    cells = core.target_cell
     info = {
         "elapsed_s": core.time_s.copy(),
         "step": core.steps.copy(),
@@ -37,7 +39,7 @@ def info_arrays(core: SearchCore, sonar: int = 0) -> dict[str, np.ndarray]:
         "detected": core.found.all(axis=1),
         "n_found": core.found.sum(axis=1),
         "off_grid": core.off_grid[:, sonar].copy(),
-        "target_cell": core.target_cell.copy() if core.n_targets > 1 else core.target_cell[:, 0],
+        "target_cell": cells.copy() if core.n_targets > 1 else cells[:, 0].copy(),
     }
     if core.action_mode == "move":
         info["action_mask"] = core.action_masks(sonar)

@@ -160,6 +160,13 @@ class Scenario:
     random_current_speed_ms: tuple[float, float] = (0.0, 0.0)
     random_initial_speed_ms: tuple[float, float] = (0.0, 0.0)
     random_mass_excess: tuple[float, float] = (0.0, 0.0)
+    random_sonar_distance_m: tuple[float, float] = (0.0, 0.0)
+    """Distance of the sonar's start from the last known position (uniform, heading
+    uniform, clipped to the grid): the search ship arrives from elsewhere."""
+
+    # --- searchers -----------------------------------------------------------------------
+    sonar_start_m: tuple[float, float] | None = None
+    """Where the sonars start (x, y); ``None``: the cell of the last known position."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -205,15 +212,29 @@ class Scenario:
         vs = rng.uniform(*self.random_initial_speed_ms)
         vh = rng.uniform(0.0, 2.0 * math.pi)
         f = rng.uniform(*self.random_mass_excess)
-        return dataclasses.replace(
-            self,
+        ds = rng.uniform(*self.random_sonar_distance_m)
+        dh = rng.uniform(0.0, 2.0 * math.pi)
+        x, y = x0 + r * math.cos(a), y0 + r * math.sin(a)
+        width, height = self.extent_m
+        _in_range("initial_position_m[0] (sampled)", x, 0.0, width)
+        _in_range("initial_position_m[1] (sampled)", y, 0.0, height)
+        # Every other drawn value lies inside ranges validated with this scenario, so the
+        # episode skips the full validation (it runs once per episode in the hot path).
+        ep = object.__new__(Scenario)
+        ep.__dict__.update(self.__dict__)
+        ep.__dict__.update(
             randomize=False,
-            initial_position_m=(x0 + r * math.cos(a), y0 + r * math.sin(a), z0),
+            initial_position_m=(x, y, z0),
             mean_current_ms=(cs * math.cos(ch), cs * math.sin(ch)),
             initial_velocity_ms=(vs * math.cos(vh), vs * math.sin(vh), self.initial_velocity_ms[2]),
             mass_kg=None,
             mass_excess=f,
         )
+        if self.random_sonar_distance_m[1] > 0:
+            sx = min(max(x + ds * math.cos(dh), 0.0), width)
+            sy = min(max(y + ds * math.sin(dh), 0.0), height)
+            ep.__dict__["sonar_start_m"] = (sx, sy)
+        return ep
 
 
 # ---------------------------------------------------------------------------------------
@@ -324,6 +345,8 @@ _COERCE = {
     "random_current_speed_ms": _as_tuple(2, float),
     "random_initial_speed_ms": _as_tuple(2, float),
     "random_mass_excess": _as_tuple(2, float),
+    "random_sonar_distance_m": _as_tuple(2, float),
+    "sonar_start_m": _optional(_as_tuple(2, float)),
     "equipment": _as_names,
     "horizon_steps": _as_number(int),
     "n_particles": _as_number(int),
@@ -412,10 +435,16 @@ def _validate(s: Scenario) -> None:
     _choice("detection_model", s.detection_model, DETECTION_MODELS)
     _in_range("detection_reward", s.detection_reward, 0.0, 1e6)
     _in_range("cost_weight", s.cost_weight, 0.0, 1e6)
-    _in_range("random_position_radius_m", s.random_position_radius_m, 0.0, max(width, height))
+    # The disc of sampled last known positions must lie on the grid.
+    room = min(x, y, width - x, height - y)
+    _in_range("random_position_radius_m", s.random_position_radius_m, 0.0, room)
     _ordered_pair("random_current_speed_ms", s.random_current_speed_ms, 0.0, 5.0)
     _ordered_pair("random_initial_speed_ms", s.random_initial_speed_ms, 0.0, 20.0)
     _ordered_pair("random_mass_excess", s.random_mass_excess, -0.5, 0.5)
+    _ordered_pair("random_sonar_distance_m", s.random_sonar_distance_m, 0.0, max(width, height))
+    if s.sonar_start_m is not None:
+        _in_range("sonar_start_m[0]", s.sonar_start_m[0], 0.0, width)
+        _in_range("sonar_start_m[1]", s.sonar_start_m[1], 0.0, height)
     _check_equipment(s.equipment)
 
 

@@ -10,6 +10,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
+from .core import check_count
 from .env import build_core, info_arrays
 from .render import render_frame
 from .scenario import Scenario
@@ -85,7 +86,7 @@ class SubSearchVectorEnv(gym.vector.VectorEnv):
         ):
             raise ValueError(f"max_episode_steps={max_episode_steps!r}: expected an integer >= 1")
         self.max_episode_steps = max_episode_steps
-        self.num_envs = int(num_envs)
+        self.num_envs = check_count("num_envs", num_envs, 1, 1_000_000)
         self.core = build_core(scenario, self.num_envs, 1, dict(kwargs))
         self.scenario = self.core.scenario
         self.render_mode = render_mode

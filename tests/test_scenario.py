@@ -52,6 +52,8 @@ BAD_VALUES = {
     "random_current_speed_ms": (0.2, 0.1),
     "random_initial_speed_ms": (-1.0, 0.1),
     "random_mass_excess": (0.0, 0.8),
+    "random_sonar_distance_m": (5.0, 1.0),
+    "sonar_start_m": (-1.0, 10.0),
 }
 
 
@@ -95,14 +97,14 @@ def test_paper_presets_carry_the_paper_numbers():
     assert s.t0_s == 20 * 60 and s.step_s == 30 * 60 and s.horizon_steps == 10
     assert s.poisson_mp == 0.2 and s.n_particles == 1000
     assert s.perturbation_speed_ms == (0.05, 0.30)
-    assert s.initial_position_m == (4000.0, 3000.0, -1000.0)
+    assert s.initial_position_m == (7200.0, 7200.0, -1000.0)  # paper [4, 3, -1] km, shifted
     assert load_scenario("paper-drift").initial_velocity_ms == (0.1, 0.2, 0.0)
     assert load_scenario("paper-sinking").initial_velocity_ms == (-0.1, -0.2, -0.3)
 
 
 def test_overrides_and_unknown_override():
-    s = load_scenario("paper-drift", n_particles=50, grid_shape=[16, 16])
-    assert s.n_particles == 50 and s.grid_shape == (16, 16)
+    s = load_scenario("paper-drift", n_particles=50, grid_shape=[64, 64])
+    assert s.n_particles == 50 and s.grid_shape == (64, 64)
     with pytest.raises(ValueError, match="n_particle"):
         load_scenario("paper-drift", n_particle=50)
     with pytest.raises(ValueError, match="not a preset"):

@@ -1,0 +1,172 @@
+"""Compiled per-step kernels of the search core (numba).
+
+A search step touches every cell of every environment a few times; as numpy calls that is
+dozens of passes and dozens of microseconds of call overhead per step. These kernels fuse
+the belief work of one step into one or two passes. They compute exactly what the numpy
+functions of :mod:`subsearch_env.belief` compute (eq 4 prior, Bayes update of the looks,
+particle histogram and reweighting); the tests check them against those functions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def poisson_step(pmf, centres, inv_counts, survival, dest, factor, belief_out):  # pragma: no cover
+    """Eq 4 prior times the survival map, then this step's looks (Bayes), per environment.
+
+    Args:
+        pmf: (B, n_k) Poisson pmf rows (any positive scale) for each env's lambda.
+        centres: (B, 2) int64 centre cell (ix, iy) of each env's prior.
+        inv_counts: (ny, nx, n_k) 1 / N_k for every centre (0 where N_k = 0).
+        survival: (B, C) float64 product of (1 - q) over past looks; updated in place.
+        dest: (B, K) int64 cells looked at this step.
+        factor: (B, K) float64 (1 - q) of each look (1: no look).
+        belief_out: (B, C) float64, receives the posterior after the looks.
+
+    Returns:
+        (B,) float64 probability, under the predicted belief, that this step's looks detect
+        the target (belief mass swept times q, repeated looks compounding).
+    """
+    n_env, n_cells = survival.shape
+    ny, nx, n_k = inv_counts.shape
+    swept = np.zeros(n_env)
+    pre = np.empty(n_cells)
+    prior = np.empty(n_cells)
+    for b in range(n_env):
+        cx, cy = centres[b, 0], centres[b, 1]
+        inv = inv_counts[cy, cx]
+        norm = 0.0
+        for k in range(n_k):
+            if inv[k] > 0.0:
+                norm += pmf[b, k]
+        total = 0.0
+        for iy in range(ny):
+            dy = abs(iy - cy)
+            for ix in range(nx):
+                d = dy + abs(ix - cx)
+                c = iy * nx + ix
+                p = pmf[b, d] * inv[d] / norm
+                prior[c] = p
+                u = p * survival[b, c]
+                pre[c] = u
+                total += u
+        if total > 0.0:
+            for c in range(n_cells):
+                pre[c] /= total
+        else:  # every cell with prior mass was searched with q = 1: back to the prior
+            for c in range(n_cells):
+                pre[c] = prior[c]
+        swept[b] = _apply_looks(pre, survival[b], dest[b], factor[b])
+        remaining = 1.0 - swept[b]
+        if remaining > 1e-300:
+            scale = 1.0 / remaining
+            for c in range(n_cells):
+                belief_out[b, c] = pre[c] * scale
+        else:  # the looks covered all the mass
+            for c in range(n_cells):
+                belief_out[b, c] = prior[c]
+    return swept
+
+
+@njit(cache=True, nogil=True)
+def _apply_looks(belief, survival, cells, factor):  # pragma: no cover
+    """Multiply each looked-at cell of ``belief`` and ``survival`` by the product of its
+    looks' factors (two looks at one cell: (1 - q)^2); return the belief mass removed."""
+    removed = 0.0
+    for j in range(cells.shape[0]):
+        c = cells[j]
+        repeat = False
+        for i in range(j):
+            if cells[i] == c:
+                repeat = True
+                break
+        if repeat:
+            continue
+        prod = 1.0
+        for i in range(j, cells.shape[0]):
+            if cells[i] == c:
+                prod *= factor[i]
+        removed += belief[c] * (1.0 - prod)
+        belief[c] *= prod
+        survival[c] *= prod
+    return removed
+
+
+@njit(cache=True, nogil=True)
+def _label(x, y, cell_size, nx, ny):  # pragma: no cover
+    """Eq 1 label as ``Grid.label``: the far edges belong to the last column/row; -1 off."""
+    if not (x >= 0.0 and y >= 0.0 and x <= nx * cell_size and y <= ny * cell_size):
+        return -1
+    ix = min(int(np.floor(x / cell_size)), nx - 1)
+    iy = min(int(np.floor(y / cell_size)), ny - 1)
+    return iy * nx + ix
+
+
+@njit(cache=True, nogil=True)
+def particle_step(  # pragma: no cover
+    x, y, weights, targets, dest, factor, cell_size, nx, ny, belief_out
+):
+    """Reweight particle filters by this step's looks and histogram them onto the grid.
+
+    Args:
+        x, y: (R * P,) particle positions, filter r owning rows r * P .. r * P + P - 1.
+        weights: (R, P) normalised weights, updated in place (times (1 - q) per look at the
+            particle's cell, renormalised; a filter left with no weight keeps zeros).
+        targets: number of filters per environment (filter r belongs to env r // targets).
+        dest, factor: (B, K) looked-at cells and their (1 - q).
+        belief_out: (R, C) float64, the reweighted histogram normalised over the grid
+            (uniform when no weight is on the grid, ``belief.ParticleBelief``'s default).
+
+    Returns:
+        swept (R,): the probability that this step's looks detected the target (the weight,
+        on and off the grid, removed by the looks); ess (R,): 1 / sum(w^2) after the update.
+    """
+    n_rows, n_part = weights.shape
+    n_cells = nx * ny
+    swept = np.zeros(n_rows)
+    ess = np.zeros(n_rows)
+    labels = np.empty(n_part, dtype=np.int64)
+    for r in range(n_rows):
+        b = r // targets
+        base = r * n_part
+        total = 0.0
+        for p in range(n_part):
+            lab = _label(x[base + p], y[base + p], cell_size, nx, ny)
+            labels[p] = lab
+            f = 1.0
+            if lab >= 0:
+                for j in range(dest.shape[1]):
+                    if dest[b, j] == lab:
+                        f *= factor[b, j]
+            w = weights[r, p]
+            swept[r] += w * (1.0 - f)
+            w *= f
+            weights[r, p] = w
+            total += w
+        for c in range(n_cells):
+            belief_out[r, c] = 0.0
+        if total <= 0.0:
+            for c in range(n_cells):
+                belief_out[r, c] = 1.0 / n_cells
+            continue
+        inv_total = 1.0 / total
+        sq = 0.0
+        on_grid = 0.0
+        for p in range(n_part):
+            w = weights[r, p] * inv_total
+            weights[r, p] = w
+            sq += w * w
+            if labels[p] >= 0:
+                belief_out[r, labels[p]] += w
+                on_grid += w
+        ess[r] = 1.0 / sq
+        if on_grid > 0.0:
+            for c in range(n_cells):
+                belief_out[r, c] /= on_grid
+        else:
+            for c in range(n_cells):
+                belief_out[r, c] = 1.0 / n_cells
+    return swept, ess
