@@ -16,7 +16,9 @@ against the same scenario with a constant mean current instead of the file, both
 the fast kernel. It prints the slowdown ratio (the issue's limit is 3x), once with all
 particles at one time (the usual case: the two bracketing time slices are blended once per
 step) and once with per-particle times spread over an hour (as when episodes of different
-ages share one state: full 4-D interpolation).
+ages share one state: full 4-D interpolation). A third line adds the bathymetry and profile
+files (against a flat seabed and the built-in profile): the seabed look-up under every
+particle costs about as much again as the current.
 """
 
 from __future__ import annotations
@@ -188,14 +190,14 @@ def file_current_ratio(n: int, duration: float, dt: float, repeats: int, steps: 
         for k, fn in runs.items():
             best[k] = min(best[k], _time(fn, 1))
     print("  ionian-sample: the mean current from its file vs a constant mean current")
-    for label, f, c in (
-        ("one time for all particles ", "file", "constant"),
-        ("per-particle times (4-D)   ", "file-4d", "constant-4d"),
-        ("all three files vs no files", "file", "no-files"),
+    for label, f, c, note in (
+        ("one time for all particles ", "file", "constant", "limit 3x"),
+        ("per-particle times (4-D)   ", "file-4d", "constant-4d", "limit 3x"),
+        ("all three files vs no files", "file", "no-files", "incl. the bathymetry look-up"),
     ):
         print(
             f"    {label}  {n * steps / best[f] / 1e6:5.1f} vs {n * steps / best[c] / 1e6:5.1f}"
-            f" M particle-steps/s: slowdown {best[f] / best[c]:4.2f}x (limit 3x)"
+            f" M particle-steps/s: slowdown {best[f] / best[c]:4.2f}x ({note})"
         )
 
 

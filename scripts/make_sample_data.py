@@ -118,7 +118,7 @@ def currents() -> xr.Dataset:
             "title": "Synthetic Ionian Sea currents (sample)",
             "comment": SYNTHETIC.format(
                 what="a Copernicus Marine subset of MEDSEA_ANALYSISFORECAST_PHY_006_013 "
-                "(dataset cmems_mod_med_phy-cur_anfc_4.2km_PT1H-m)"),
+                "(dataset cmems_mod_med_phy-cur_anfc_4.2km-3D_PT1H-m)"),
             "Conventions": "CF-1.8",
         },
     )

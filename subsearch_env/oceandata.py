@@ -62,24 +62,28 @@ missing h5py is reported as such. The bundled samples are NetCDF3 so they read o
 install.
 
 **Fetching the paper's Ionian Sea data.** Currents, with the Copernicus Marine toolbox
-(``pip install copernicusmarine``; free account; hourly Mediterranean analysis/forecast,
-product MEDSEA_ANALYSISFORECAST_PHY_006_013, which keeps about the last two years — for
-older dates use the reanalysis MEDSEA_MULTIYEAR_PHY_006_004)::
+(``pip install copernicusmarine``; free account): the Mediterranean analysis/forecast
+product MEDSEA_ANALYSISFORECAST_PHY_006_013, its hourly 3-D currents (the surface-only
+``..._4.2km_PT1H-m`` would not reach a submersible at depth; ``..._4.2km_P1D-m`` are daily
+3-D means). It keeps about the last two years; for older dates use the reanalysis
+MEDSEA_MULTIYEAR_PHY_006_004::
 
-    copernicusmarine subset --dataset-id cmems_mod_med_phy-cur_anfc_4.2km_PT1H-m \\
+    copernicusmarine subset --dataset-id cmems_mod_med_phy-cur_anfc_4.2km-3D_PT1H-m \\
         --variable uo --variable vo \\
-        --minimum-longitude 18.85 --maximum-longitude 19.30 \\
-        --minimum-latitude 37.90 --maximum-latitude 38.20 \\
+        --minimum-longitude 18.85 --maximum-longitude 19.35 \\
+        --minimum-latitude 37.90 --maximum-latitude 38.25 \\
         --minimum-depth 0 --maximum-depth 4000 \\
-        --start-datetime 2024-06-01T00:00:00 --end-datetime 2024-06-03T00:00:00 \\
+        --start-datetime 2024-06-01T00:00:00 --end-datetime 2024-06-02T12:00:00 \\
         --output-filename ionian-currents.nc
 
-(the area holds the 9.6 km grid anchored at 38 degN, 19 degE with a margin; the time window
-holds loss of contact + the search horizon). Temperature and salinity for a profile: the same
-product's ``cmems_mod_med_phy-tem_anfc_4.2km_P1D-m`` (``thetao``) and
-``cmems_mod_med_phy-sal_anfc_4.2km_P1D-m`` (``so``), merged into one file
-(``xarray.merge``), or a CTD cast from NCEI as CSV. Bathymetry: a GEBCO grid subset as
-NetCDF from the GEBCO download app (download.gebco.net) over the same box.
+(the box holds the 14.4 km grid of ``paper-neutral`` anchored at 38 degN, 19 degE with a
+margin for the drift; the window holds loss of contact + the search horizon; pass the
+file as ``current_file`` and the loss of contact as ``loss_of_contact_time``).
+Temperature and salinity for a profile: the same product's
+``cmems_mod_med_phy-tem_anfc_4.2km_P1D-m`` (``thetao``) and
+``cmems_mod_med_phy-sal_anfc_4.2km_P1D-m`` (``so``) over the same box and a day, merged into
+one file (``xarray.merge``), or a CTD cast (e.g. from NCEI) as CSV. Bathymetry: a GEBCO grid
+subset as NetCDF from the GEBCO download app (download.gebco.net) over the same box.
 """
 
 from __future__ import annotations
@@ -189,7 +193,15 @@ def _regular(c: np.ndarray) -> bool:
 
 
 class _Axis:
-    """Fractional-index look-up along one coordinate axis (uniform: arithmetic; else interp)."""
+    """Lower node and weight along one coordinate axis, by index arithmetic.
+
+    Uniform axes: f = (c - c0) / step. Irregular axes (CMEMS depth levels): a look-up table
+    on a fine uniform grid of half the smallest spacing gives the node at or below the start
+    of the fine cell, and one comparison with the next node corrects it (a fine cell holds
+    at most one node); ``np.interp`` only for axes whose table would be huge.
+    """
+
+    _MAX_TABLE = 2_000_000
 
     def __init__(self, name: str, coords: np.ndarray, stride: int) -> None:
         self.name = name
@@ -199,21 +211,47 @@ class _Axis:
         self.uniform = _regular(coords)
         self.c0 = float(coords[0])
         self.inv_step = (self.n - 1) / float(coords[-1] - coords[0]) if self.n > 1 else 0.0
-        self.index = np.arange(self.n, dtype=float)
+        self.table = None
+        if not self.uniform:
+            spacing = np.diff(coords)
+            h = float(spacing.min()) / 2.0
+            m = int(math.ceil((coords[-1] - coords[0]) / h)) + 1
+            if m <= self._MAX_TABLE:
+                fine = self.c0 + h * np.arange(m)
+                self.table = np.clip(
+                    np.searchsorted(coords, fine, side="right") - 1, 0, self.n - 2
+                ).astype(np.intp)
+                self.inv_h = 1.0 / h
+                self.m = m
+                self.lower = np.ascontiguousarray(coords[:-1])
+                self.upper = np.ascontiguousarray(coords[1:])
+                self.inv_spacing = 1.0 / spacing
 
-    def fractional(self, c: np.ndarray) -> np.ndarray:
-        """Fractional index, clipped to [0, n - 1] (constant beyond the ends)."""
+    def locate(self, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Lower node index i (<= n - 2) and weight w in [0, 1] of coordinates c: the value
+        there is (1 - w) f[i] + w f[i + 1]; constant beyond the ends."""
         if self.uniform:
             f = np.subtract(c, self.c0)
             f *= self.inv_step
-            return np.clip(f, 0.0, self.n - 1.0, out=f)
-        return np.interp(c, self.coords, self.index)
-
-    def split(self, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Lower node index (<= n - 2) and weight in [0, 1] of fractional indices."""
-        i = f.astype(np.intp)
+            np.clip(f, 0.0, self.n - 1.0, out=f)
+            i = f.astype(np.intp)
+            np.minimum(i, self.n - 2, out=i)
+            f -= i
+            return i, f
+        if self.table is None:
+            f = np.interp(c, self.coords, np.arange(self.n, dtype=float))
+            i = np.minimum(f.astype(np.intp), self.n - 2)
+            return i, f - i
+        q = np.subtract(c, self.c0)
+        q *= self.inv_h
+        np.clip(q, 0.0, self.m - 1.0, out=q)
+        i = self.table.take(q.astype(np.intp))
+        i += c >= self.upper.take(i)
         np.minimum(i, self.n - 2, out=i)
-        return i, f - i
+        w = np.subtract(c, self.lower.take(i))
+        w *= self.inv_spacing.take(i)
+        np.clip(w, 0.0, 1.0, out=w)
+        return i, w
 
 
 class _Buffers:
@@ -250,10 +288,11 @@ class GriddedCurrent:
         Optional (ny, nx) boolean mask of land nodes (informational; the reader sets it).
 
     ``velocity(positions, t)`` interpolates multilinearly: the lower node and weight along
-    each axis come from index arithmetic (``np.interp`` for irregular depth/time axes), the
-    2^k corner values are gathered with one ``np.take`` and blended pairwise
-    (``a + w (b - a)``, so a uniform field is reproduced exactly). Positions beyond the
-    horizontal grid or the depth range see the nearest edge value; a time outside
+    each axis come from index arithmetic (a look-up table for irregular depth/time axes),
+    the 2^k corner values (stored as u + i v, so one ``np.take`` fetches both components) are
+    blended pairwise (``a + w (b - a)``, so a uniform field is reproduced exactly).
+    Positions beyond the horizontal grid or the depth range see the nearest edge value; a
+    time outside
     ``time_s`` raises ``ValueError``. When every particle has the same time (the usual case),
     the two bracketing time slices are blended once on the grid and the interpolation is
     spatial only. ``is_uniform`` is true when every node holds the same velocity, which lets
@@ -310,13 +349,10 @@ class GriddedCurrent:
         ny, nx = ys.size, xs.size
         self.x_m, self.y_m, self.depth_m, self.time_s = xs, ys, zs, ts
         self.shape4 = (nt, nz, ny, nx)
-        grid = np.stack([uu.reshape(self.shape4), vv.reshape(self.shape4)])  # (2, t, z, y, x)
-        self._grid = grid
-        self._grid.flags.writeable = False
-        self._flat = grid.reshape(2, -1)
         # u + i v: one gather fetches both components; viewed as float64 the values are
         # interleaved (u, v) pairs, blended with weights repeated pairwise
         self._cgrid = np.ascontiguousarray(uu.reshape(self.shape4) + 1j * vv.reshape(self.shape4))
+        self._cgrid.flags.writeable = False
         self._cflat = self._cgrid.reshape(-1)
         self._buffers: dict[int, _Buffers] = {}
         self.is_uniform = bool(np.ptp(uu) == 0.0 and np.ptp(vv) == 0.0)
@@ -345,7 +381,8 @@ class GriddedCurrent:
         n = pos.shape[0]
         out = np.empty((n, 2))
         if self.is_uniform or n == 0:
-            out[:] = self._flat[:, 0]
+            out[:, 0] = self._cflat[0].real
+            out[:, 1] = self._cflat[0].imag
             return out
         pool = self._pool(n)
         idx = pool.idx
@@ -353,11 +390,12 @@ class GriddedCurrent:
         axes: list[tuple[int, np.ndarray]] = []  # (stride, interleaved weights), x first
         for k, a in enumerate(self._space):
             c = pos[:, 0] if a is self._x else pos[:, 1] if a is self._y else -pos[:, 2]
-            i, w = a.split(a.fractional(c))
+            i, w = a.locate(c)
             if a.stride != 1:
                 i *= a.stride
             idx += i
-            np.copyto(pool.w[k], w[:, None])
+            pool.w[k][:, 0] = w  # weights repeated pairwise, for interleaved (u, v)
+            pool.w[k][:, 1] = w
             axes.append((a.stride, pool.w[k].reshape(-1)))
         flat = self._cflat
         if self._t is not None:
@@ -367,11 +405,12 @@ class GriddedCurrent:
             if t_lo == t_hi and self._slab_size <= 20 * n:
                 flat = self._slab_at(t_lo)
             else:
-                i, w = self._t.split(self._t.fractional(np.broadcast_to(tt, (n,))))
+                i, w = self._t.locate(np.broadcast_to(tt, (n,)))
                 i *= self._t.stride
                 idx += i
                 k = len(axes)
-                np.copyto(pool.w[k], w[:, None])
+                pool.w[k][:, 0] = w
+                pool.w[k][:, 1] = w
                 axes.append((self._t.stride, pool.w[k].reshape(-1)))
         self._blend(flat, idx, axes, len(axes) - 1, 0, 0, pool)
         np.copyto(out, pool.vals[0].view(np.float64).reshape(n, 2))
@@ -417,9 +456,8 @@ class GriddedCurrent:
         """The (nz*ny*nx,) complex field at time t, blended from its two time slices
         (cached for the last t)."""
         if self._slab_key != t:
-            f = self._t.fractional(np.array([t]))
-            i, w = self._t.split(f)
-            lo, hi = self._cgrid[int(i[0])], self._cgrid[int(i[0]) + 1]
+            i, w = self._t.locate(np.array([t]))
+            lo, hi = self._cgrid[int(i[0])], self._cgrid[int(i[0]) + 1]  # (nz, ny, nx)
             slab = hi - lo
             slab *= float(w[0])
             slab += lo

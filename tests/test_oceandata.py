@@ -162,6 +162,28 @@ def test_interpolation_matches_scipy_in_4d_and_on_one_time():
         g.velocity(pos, 351.0)
 
 
+@pytest.mark.parametrize(
+    "levels",
+    [
+        [1.0182, 3.1657, 5.4649, 10.5, 29.9, 100.0, 500.0, 1000.0, 3000.0],  # CMEMS-like
+        [0.0, 1e-4, 1000.0],  # a table would be too big: np.interp fallback
+    ],
+)
+def test_irregular_axis_lookup_matches_np_interp(levels):
+    from subsearch_env.oceandata import _Axis
+
+    c = np.array(levels)
+    ax = _Axis("depth", c, 1)
+    assert ax.uniform is False and (ax.table is None) == (len(levels) == 3)
+    rng = np.random.default_rng(1)
+    probe = np.concatenate([c, np.nextafter(c, -np.inf), np.nextafter(c, np.inf),
+                            rng.uniform(-10.0, 3200.0, 2000), [-1e9, 1e9]])
+    i, w = ax.locate(probe)
+    assert i.min() >= 0 and i.max() <= c.size - 2 and w.min() >= 0.0 and w.max() <= 1.0
+    np.testing.assert_allclose(i + w, np.interp(probe, c, np.arange(c.size)), rtol=0,
+                               atol=1e-9)
+
+
 @pytest.mark.parametrize("force_interpolation", [False, True])
 def test_uniform_file_reproduces_the_constant_current_run_exactly(tmp_path, force_interpolation):
     u0, v0 = 0.125, -0.0625  # exact in float32 and float64
