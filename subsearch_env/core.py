@@ -118,11 +118,11 @@ class SearchCore:
         self.off_grid = np.zeros((B, K), dtype=bool)
         self.track = np.zeros((B, H + 1, K), dtype=np.int64)
         self.target_cell = np.full((B, T), -1, dtype=np.int64)
-        self.belief = np.zeros((B, C))  # what the searchers see: mean of undetected targets'
-        self.target_belief = np.zeros((B, T, C))
+        # Posterior beliefs: one per env (Poisson: every target shares it) or per target.
+        self._post = np.zeros((B, C) if s.belief_mode == "poisson" else (B * T, C))
+        self._combined = np.zeros((B, C)) if (T > 1 and s.belief_mode == "particle") else None
         self._targets_xy = np.zeros((B, T, len(self._times), 2))
-        if self.fixed_time:
-            self._target_seq = np.full((B, H + 1, T), -1, dtype=np.int64)
+        self._no_draws = np.zeros((0, T, K))
         if self.particle:
             self.n_particles = P = s.n_particles
             self._noisy = s.diffusivity_m2s > 0 or s.perturbation_correlation_s > 0
@@ -209,9 +209,9 @@ class SearchCore:
         self.track[envs] = self.sonar_cell[envs, None, :]
         if not self.particle:
             self.survival[envs] = 1.0
-        if self.fixed_time:
+        if self.fixed_time and not self.particle:
             self._precompute(envs)
-        self.target_cell[envs] = self._targets_at(envs)
+        self.target_cell[envs] = self.grid.label(*self._targets_xy[envs, :, 1].T).T  # at t0
         no_look = np.zeros((self.n_envs, self.n_sonars), dtype=np.int64)
         self._update_belief(no_look, np.ones((self.n_envs, self.n_sonars)), envs)
 
@@ -233,13 +233,10 @@ class SearchCore:
         self.pf._w[self._pf_rows[b]] = 1.0 / self.n_particles
 
     def _precompute(self, envs: np.ndarray) -> None:
-        """Step-aligned target cells and Poisson centres of the new episodes."""
-        xy = self._targets_xy[envs, :, 1:]  # at t0 + k t_i, k = 0..n  # (E, T, H+1, 2)
-        self._target_seq[envs] = self._cells_or_off(xy).transpose(0, 2, 1)
-        if not self.particle:
-            c = self._forecast[envs, 1:]
-            cx, cy = self.grid.nearest_cell(c[..., 0], c[..., 1])
-            self._centre_seq[envs] = np.stack([cx, cy], axis=-1)
+        """Step-aligned centres of the Poisson priors of the new episodes."""
+        c = self._forecast[envs, 1:]  # at t0 + k t_i, k = 0..n
+        cx, cy = self.grid.nearest_cell(c[..., 0], c[..., 1])
+        self._centre_seq[envs] = np.stack([cx, cy], axis=-1)
 
     # ------------------------------------------------------------------ helpers
     def _interp_envs(self, xy: np.ndarray, envs: np.ndarray) -> np.ndarray:
@@ -252,16 +249,6 @@ class SearchCore:
         w = ((t - t0) / (t1 - t0)).reshape((-1,) + (1,) * (xy.ndim - 2))
         rows = np.arange(len(envs))
         return xy[rows, ..., i0, :] * (1.0 - w) + xy[rows, ..., i0 + 1, :] * w
-
-    def _cells_or_off(self, xy: np.ndarray) -> np.ndarray:
-        """Flat labels of positions (..., 2); -1 off the grid (such a target is never found)."""
-        return self.grid.label(xy[..., 0], xy[..., 1])
-
-    def _targets_at(self, envs: np.ndarray) -> np.ndarray:
-        if self.fixed_time:
-            k = np.minimum(self.steps[envs], self.horizon)
-            return self._target_seq[envs, k]
-        return self._cells_or_off(self._interp_envs(self._targets_xy[envs], envs))
 
     def _poisson_inputs(self) -> tuple[np.ndarray, np.ndarray]:
         """pmf rows (B, n_k) and centre cells (B, 2) of every env's prior at its time."""
@@ -276,43 +263,50 @@ class SearchCore:
         pmf = np.broadcast_to(_pmf_rows(lam, self._n_k - 1), (self.n_envs, self._n_k))
         return np.ascontiguousarray(pmf), np.stack([cx, cy], axis=1)
 
+    @property
+    def belief(self) -> np.ndarray:
+        """(B, C) what the searchers see: the mean belief of the undetected targets."""
+        if self._combined is not None:
+            return self._combined
+        return self._post.reshape(self.n_envs, self.n_cells)
+
+    @property
+    def target_belief(self) -> np.ndarray:
+        """(B, T, C) each target's belief (read-only in Poisson mode: they are all one)."""
+        if not self.particle:
+            return np.broadcast_to(self._post[:, None, :], (self.n_envs, self.n_targets,
+                                                             self.n_cells))
+        return self._post.reshape(self.n_envs, self.n_targets, self.n_cells)
+
     def _update_belief(self, dest: np.ndarray, factor: np.ndarray, envs=None) -> np.ndarray:
         """Predict every target's belief to the current times, apply the looks (cells
         ``dest`` with factors 1 - q) and store the posteriors; ``envs``: only those rows
-        are stored (a reset). Returns (B, T) the probability that the looks detect each
-        target under the predicted belief."""
-        B, T, C = self.n_envs, self.n_targets, self.n_cells
+        are stored (a reset). Returns the probability that the looks detect each target
+        under the predicted belief: (B, T), or (B, 1) in Poisson mode (all targets alike)."""
+        B, T = self.n_envs, self.n_targets
+        post = self._post if envs is None else np.empty_like(self._post)
         if self.particle:
-            post = np.empty((B * T, C))
             pos = self.pf.state.position
             swept, ess = kernels.particle_step(
                 pos[:, 0], pos[:, 1], self.pf._w, T, dest, factor,
                 self.scenario.cell_size_m, self.nx, self.ny, post,
             )
+            if (ess < self.scenario.resample_threshold * self.n_particles).any():
+                self.pf.maybe_resample([ep.belief_rng for ep in self.episodes for _ in range(T)])
             swept = swept.reshape(B, T)
-            low = ess < self.scenario.resample_threshold * self.n_particles
-            if low.any():
-                rngs = [ep.belief_rng for ep in self.episodes for _ in range(T)]
-                self.pf.maybe_resample(rngs)
-            post = post.reshape(B, T, C)
         else:
             pmf, centres = self._poisson_inputs()
-            post = np.empty((B, C))
             survival = self.survival if envs is None else self.survival.copy()
-            swept = kernels.poisson_step(pmf, centres, self._inv_counts, survival, dest, factor,
-                                         post)
-            if envs is None:
-                self.survival = survival
-            swept = np.repeat(swept[:, None], T, axis=1)
-            post = np.broadcast_to(post[:, None, :], (B, T, C))
-        rows = slice(None) if envs is None else envs
-        self.target_belief[rows] = post[rows]
-        if T == 1:
-            self.belief[rows] = post[rows, 0]
-        else:
-            alive = ~self.found[rows]
+            swept = kernels.poisson_step(
+                pmf, centres, self._inv_counts, survival, dest, factor, post
+            )[:, None]
+        if envs is not None:
+            rows = envs if not self.particle else (envs[:, None] * T + np.arange(T)).ravel()
+            self._post[rows] = post[rows]
+        if self._combined is not None:
+            alive = ~self.found
             n = np.maximum(alive.sum(axis=1, keepdims=True), 1)
-            self.belief[rows] = (post[rows] * alive[..., None]).sum(axis=1) / n
+            self._combined[:] = (self.target_belief * alive[..., None]).sum(axis=1) / n
         return swept
 
     # ------------------------------------------------------------------ step
@@ -331,7 +325,6 @@ class SearchCore:
         """
         s = self.scenario
         B, K, T = self.n_envs, self.n_sonars, self.n_targets
-        envs = np.arange(B)
         if self.action_mode == "move":
             dest = self._move_dest[self.sonar_cell, actions]
             self.off_grid = self._move_off[self.sonar_cell, actions]
@@ -344,43 +337,25 @@ class SearchCore:
             iy1, ix1 = np.divmod(dest, self.nx)
             transit = np.hypot(ix1 - ix0, iy1 - iy0) * s.cell_size_m / self.speed_ms
             duration = s.step_s + transit.max(axis=1)
-        t_new = self.time_s + duration
-        in_time = t_new <= s.horizon_s + 1e-6
-        self.sonar_cell = dest
-        self.time_s = t_new
-        self.steps += 1
-        self.track[envs, np.minimum(self.steps, self.horizon)] = dest
-
         if self.particle:
             self._drift_particles(duration)
-        self.target_cell = self._targets_at(envs)
-
-        # Detection: target t is found if a look covers its cell and succeeds; a sweep that
-        # would end after the horizon is no look.
-        look_q = np.where(in_time[:, None], self.q, 0.0)
-        alive = ~self.found
-        hit = self.target_cell[:, :, None] == dest[:, None, :]  # (B, T, K)
-        if (self.q < 1.0).any():
-            u = np.stack([self.episodes[b].detect_rng.random((T, K)) for b in range(B)])
-            hit &= u < look_q[:, None, :]
+        if (self.q < 1.0).any():  # one uniform per look and target, from each env's stream
+            draws = np.stack([ep.detect_rng.random((T, K)) for ep in self.episodes])
         else:
-            hit &= in_time[:, None, None]
-        detected = hit.any(axis=2) & alive
-        self.found |= detected
-
+            draws = self._no_draws
+        alive = ~self.found
+        in_time, detected = kernels.advance_and_detect(
+            dest, duration, self.time_s, self.steps, self.sonar_cell, self.track,
+            self._targets_xy, self._times, self.target_cell, self.found, self.q, draws,
+            s.cell_size_m, self.nx, self.ny, s.horizon_s,
+        )
         # The belief: predicted to t', then Bayes with every look of the team.
-        p_detect = self._update_belief(dest, 1.0 - look_q) * alive
-        p_any = np.minimum(p_detect.sum(axis=1), 1.0)
-        self.prob_success = 1.0 - (1.0 - self.prob_success) * (1.0 - p_any)
-
-        frac = (t_new - s.t0_s) / (s.horizon_s - s.t0_s)
-        value = s.detection_reward * (1.0 - np.minimum(frac, 1.0))
-        events = p_detect.sum(axis=1) if self.reward_mode == "expected" else detected.sum(axis=1)
-        step_cost = self.cost_per_step[None, :] * (duration / s.step_s)[:, None]
-        self.cost += step_cost
-        rewards = (value * events)[:, None] - step_cost
-        terminated = self.found.all(axis=1)
-        truncated = ~terminated & ~(t_new < s.horizon_s - 1e-6)
+        swept = self._update_belief(dest, 1.0 - in_time[:, None] * self.q)
+        rewards, terminated, truncated = kernels.settle_step(
+            swept, alive, detected, duration, self.time_s, s.t0_s, s.horizon_s,
+            s.detection_reward, self.cost_per_step, s.step_s, self.reward_mode == "expected",
+            self.found, self.cost, self.prob_success,
+        )
         return rewards, terminated, truncated, detected
 
     # ------------------------------------------------------------------ particle filter

@@ -170,3 +170,100 @@ def particle_step(  # pragma: no cover
             for c in range(n_cells):
                 belief_out[r, c] = 1.0 / n_cells
     return swept, ess
+
+
+@njit(cache=True, nogil=True)
+def advance_and_detect(  # pragma: no cover
+    dest, duration, clock, steps, sonar_cell, track, targets_xy, times, target_cell,
+    found, q, draws, cell_size, nx, ny, horizon_s,
+):
+    """Clock, sonar state and detection of one step, per environment.
+
+    Moves the sonars to ``dest``, advances ``clock`` by ``duration`` and ``steps`` by one,
+    records the track, places each target at the new time (linear between the trajectory
+    samples ``times``; -1 off the grid) and finds every undetected target in a swept cell:
+    with probability q per look, decided by ``draws`` (B, T, K) uniforms when q < 1 (an
+    empty array when every q is 1). A sweep that would end after ``horizon_s`` is no look.
+
+    Returns:
+        in_time (B,) bool: the sweep ended within the horizon;
+        detected (B, T) bool: targets found by this step's looks.
+    """
+    n_env, n_son = dest.shape
+    n_tgt = found.shape[1]
+    n_times = times.shape[0]
+    horizon_steps = track.shape[1] - 1
+    in_time = np.empty(n_env, dtype=np.bool_)
+    detected = np.zeros((n_env, n_tgt), dtype=np.bool_)
+    use_draws = draws.shape[0] > 0
+    for b in range(n_env):
+        t = clock[b] + duration[b]
+        clock[b] = t
+        steps[b] += 1
+        row = min(steps[b], horizon_steps)
+        for k in range(n_son):
+            sonar_cell[b, k] = dest[b, k]
+            track[b, row, k] = dest[b, k]
+        ok = t <= horizon_s + 1e-6
+        in_time[b] = ok
+        # the sample interval holding t (times are increasing; t is clipped to the span)
+        tc = min(max(t, times[0]), times[n_times - 1])
+        i = 0
+        while i < n_times - 2 and times[i + 1] <= tc:
+            i += 1
+        w = (tc - times[i]) / (times[i + 1] - times[i])
+        for j in range(n_tgt):
+            x = targets_xy[b, j, i, 0] * (1.0 - w) + targets_xy[b, j, i + 1, 0] * w
+            y = targets_xy[b, j, i, 1] * (1.0 - w) + targets_xy[b, j, i + 1, 1] * w
+            cell = _label(x, y, cell_size, nx, ny)
+            target_cell[b, j] = cell
+            if found[b, j] or not ok or cell < 0:
+                continue
+            for k in range(n_son):
+                if dest[b, k] == cell and (not use_draws or draws[b, j, k] < q[k]):
+                    detected[b, j] = True
+            if detected[b, j]:
+                found[b, j] = True
+    return in_time, detected
+
+
+@njit(cache=True, nogil=True)
+def settle_step(  # pragma: no cover
+    swept, alive, detected, duration, clock, t0, horizon_s, detection_reward, cost_per_step,
+    step_s, expected, found, cost, prob_success,
+):
+    """Rewards, costs, success probability and episode ends of one step.
+
+    ``swept`` (B, T) or (B, 1) (one for all targets): detection probability of this
+    step's looks under the predicted belief; ``alive`` (B, T): targets undetected before
+    the step. Each target found pays
+    ``detection_reward * (1 - (t - t0) / (horizon - t0))`` to every sonar (``expected``:
+    its detection probability instead); each sonar pays ``cost_per_step * duration / step_s``.
+
+    Returns rewards (B, K), terminated (B,), truncated (B,).
+    """
+    n_env, n_tgt = found.shape
+    n_son = cost_per_step.shape[0]
+    rewards = np.empty((n_env, n_son))
+    terminated = np.empty(n_env, dtype=np.bool_)
+    truncated = np.empty(n_env, dtype=np.bool_)
+    for b in range(n_env):
+        t = clock[b]
+        value = detection_reward * (1.0 - min((t - t0) / (horizon_s - t0), 1.0))
+        p_any = 0.0
+        events = 0.0
+        all_found = True
+        for j in range(n_tgt):
+            p = swept[b, min(j, swept.shape[1] - 1)] if alive[b, j] else 0.0
+            p_any += p
+            events += p if expected else (1.0 if detected[b, j] else 0.0)
+            all_found = all_found and found[b, j]
+        prob_success[b] = 1.0 - (1.0 - prob_success[b]) * (1.0 - min(p_any, 1.0))
+        scale = duration[b] / step_s
+        for k in range(n_son):
+            c = cost_per_step[k] * scale
+            cost[b, k] += c
+            rewards[b, k] = value * events - c
+        terminated[b] = all_found
+        truncated[b] = (not all_found) and not (t < horizon_s - 1e-6)
+    return rewards, terminated, truncated
