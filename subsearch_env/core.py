@@ -123,6 +123,10 @@ class SearchCore:
         self._combined = np.zeros((B, C)) if (T > 1 and s.belief_mode == "particle") else None
         self._targets_xy = np.zeros((B, T, len(self._times), 2))
         self._no_draws = np.zeros((0, T, K))
+        self._random_detection = bool((self.q < 1.0).any())
+        self._step_durations = np.full(B, s.step_s)
+        self._step_durations.flags.writeable = False
+        self._rows = np.arange(B)
         if self.particle:
             self.n_particles = P = s.n_particles
             self._noisy = s.diffusivity_m2s > 0 or s.perturbation_correlation_s > 0
@@ -180,6 +184,10 @@ class SearchCore:
         self._move_dest = np.where(off, np.arange(self.n_cells)[:, None], x + self.nx * y)
         self._move_off = off
         self.move_masks = (~off).astype(np.int8)  # (C, 9): the moves that stay on the grid
+        # (C, 2) float32 cell centres normalised to [0, 1]: the observed sonar positions
+        self.cell_xy = np.stack([(ix + 0.5) / self.nx, (iy + 0.5) / self.ny], axis=1).astype(
+            np.float32
+        )
 
     # ------------------------------------------------------------------ reset
     def seed(self, env: int, entropy: int) -> None:
@@ -254,7 +262,7 @@ class SearchCore:
         """pmf rows (B, n_k) and centre cells (B, 2) of every env's prior at its time."""
         if self.fixed_time:
             k = np.minimum(self.steps, self.horizon)
-            return self._pmf_seq[k], self._centre_seq[np.arange(self.n_envs), k]
+            return self._pmf_seq[k], self._centre_seq[self._rows, k]
         s = self.scenario
         envs = np.arange(self.n_envs)
         c = self._interp_envs(self._forecast, envs)
@@ -331,7 +339,7 @@ class SearchCore:
         else:
             dest = np.array(actions, dtype=np.int64)  # a copy: the sonar state must not alias
         if self.fixed_time:
-            duration = np.full(B, s.step_s)
+            duration = self._step_durations
         else:
             iy0, ix0 = np.divmod(self.sonar_cell, self.nx)
             iy1, ix1 = np.divmod(dest, self.nx)
@@ -339,18 +347,18 @@ class SearchCore:
             duration = s.step_s + transit.max(axis=1)
         if self.particle:
             self._drift_particles(duration)
-        if (self.q < 1.0).any():  # one uniform per look and target, from each env's stream
+        if self._random_detection:  # one uniform per look and target, from each env's stream
             draws = np.stack([ep.detect_rng.random((T, K)) for ep in self.episodes])
         else:
             draws = self._no_draws
         alive = ~self.found
-        in_time, detected = kernels.advance_and_detect(
+        factor, detected = kernels.advance_and_detect(
             dest, duration, self.time_s, self.steps, self.sonar_cell, self.track,
             self._targets_xy, self._times, self.target_cell, self.found, self.q, draws,
             s.cell_size_m, self.nx, self.ny, s.horizon_s,
         )
         # The belief: predicted to t', then Bayes with every look of the team.
-        swept = self._update_belief(dest, 1.0 - in_time[:, None] * self.q)
+        swept = self._update_belief(dest, factor)
         rewards, terminated, truncated = kernels.settle_step(
             swept, alive, detected, duration, self.time_s, s.t0_s, s.horizon_s,
             s.detection_reward, self.cost_per_step, s.step_s, self.reward_mode == "expected",

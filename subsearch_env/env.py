@@ -14,7 +14,6 @@ from .spaces import (
     action_space,
     check_actions,
     elapsed_fraction,
-    normalised_positions,
     observation_space,
 )
 
@@ -27,30 +26,35 @@ def build_core(scenario, n_envs: int, n_sonars: int, kwargs: dict[str, Any]) -> 
     return SearchCore(scn, n_envs=n_envs, n_sonars=n_sonars, **core_kw)
 
 
-def info_arrays(core: SearchCore, sonar: int = 0) -> dict[str, np.ndarray]:
-    """The documented ``info`` of every environment (leading axis B), seen from ``sonar``;
-    fresh arrays (a later reset must not change an info already returned)."""
+def _info_fields(core: SearchCore, sonar: int) -> dict[str, np.ndarray]:
+    """The documented ``info`` keys as (B, ...) arrays, some of them views of the state."""
     cells = core.target_cell
     info = {
-        "elapsed_s": core.time_s.copy(),
-        "step": core.steps.copy(),
-        "prob_success": core.prob_success.copy(),
-        "cost": core.cost[:, sonar].copy(),
+        "elapsed_s": core.time_s,
+        "step": core.steps,
+        "prob_success": core.prob_success,
+        "cost": core.cost[:, sonar],
         "detected": core.found.all(axis=1),
         "n_found": core.found.sum(axis=1),
-        "off_grid": core.off_grid[:, sonar].copy(),
-        "target_cell": cells.copy() if core.n_targets > 1 else cells[:, 0].copy(),
+        "off_grid": core.off_grid[:, sonar],
+        "target_cell": cells if core.n_targets > 1 else cells[:, 0],
     }
     if core.action_mode == "move":
         info["action_mask"] = core.action_masks(sonar)
     return info
 
 
+def info_arrays(core: SearchCore, sonar: int = 0) -> dict[str, np.ndarray]:
+    """The documented ``info`` of every environment (leading axis B), seen from ``sonar``;
+    fresh arrays (a later reset must not change an info already returned)."""
+    return {k: v.copy() for k, v in _info_fields(core, sonar).items()}
+
+
 def env_info(core: SearchCore, b: int, sonar: int = 0) -> dict[str, Any]:
     """``info`` of environment ``b`` with Python scalars (the single-environment form)."""
     return {
         k: (v[b].item() if v.ndim == 1 else v[b].copy())
-        for k, v in info_arrays(core, sonar).items()
+        for k, v in _info_fields(core, sonar).items()
     }
 
 
@@ -181,7 +185,7 @@ class SubSearchEnv(gym.Env):
         c = self.core
         return {
             "belief": c.belief[0].astype(np.float32),
-            "position": normalised_positions(c)[0, 0],
+            "position": c.cell_xy[c.sonar_cell[0, 0]].copy(),
             "time": elapsed_fraction(c)[0],
         }
 

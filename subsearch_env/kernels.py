@@ -186,14 +186,14 @@ def advance_and_detect(  # pragma: no cover
     empty array when every q is 1). A sweep that would end after ``horizon_s`` is no look.
 
     Returns:
-        in_time (B,) bool: the sweep ended within the horizon;
+        factor (B, K): 1 - q of each look (1 for a sweep that ended after the horizon);
         detected (B, T) bool: targets found by this step's looks.
     """
     n_env, n_son = dest.shape
     n_tgt = found.shape[1]
     n_times = times.shape[0]
     horizon_steps = track.shape[1] - 1
-    in_time = np.empty(n_env, dtype=np.bool_)
+    factor = np.ones((n_env, n_son))
     detected = np.zeros((n_env, n_tgt), dtype=np.bool_)
     use_draws = draws.shape[0] > 0
     for b in range(n_env):
@@ -205,7 +205,9 @@ def advance_and_detect(  # pragma: no cover
             sonar_cell[b, k] = dest[b, k]
             track[b, row, k] = dest[b, k]
         ok = t <= horizon_s + 1e-6
-        in_time[b] = ok
+        if ok:
+            for k in range(n_son):
+                factor[b, k] = 1.0 - q[k]
         # the sample interval holding t (times are increasing; t is clipped to the span)
         tc = min(max(t, times[0]), times[n_times - 1])
         i = 0
@@ -224,7 +226,7 @@ def advance_and_detect(  # pragma: no cover
                     detected[b, j] = True
             if detected[b, j]:
                 found[b, j] = True
-    return in_time, detected
+    return factor, detected
 
 
 @njit(cache=True, nogil=True)

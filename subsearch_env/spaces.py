@@ -34,11 +34,7 @@ def action_space(core: SearchCore) -> spaces.Discrete:
 
 def normalised_positions(core: SearchCore) -> np.ndarray:
     """(B, K, 2) float32 cell-centre positions in [0, 1]."""
-    iy, ix = np.divmod(core.sonar_cell, core.nx)
-    out = np.empty(core.sonar_cell.shape + (2,), dtype=np.float32)
-    out[..., 0] = (ix + 0.5) / core.nx
-    out[..., 1] = (iy + 0.5) / core.ny
-    return out
+    return core.cell_xy[core.sonar_cell]
 
 
 def elapsed_fraction(core: SearchCore) -> np.ndarray:
