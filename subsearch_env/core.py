@@ -258,18 +258,17 @@ class SearchCore:
         rows = np.arange(len(envs))
         return xy[rows, ..., i0, :] * (1.0 - w) + xy[rows, ..., i0 + 1, :] * w
 
-    def _poisson_inputs(self) -> tuple[np.ndarray, np.ndarray]:
-        """pmf rows (B, n_k) and centre cells (B, 2) of every env's prior at its time."""
-        if self.fixed_time:
-            k = np.minimum(self.steps, self.horizon)
-            return self._pmf_seq[k], self._centre_seq[self._rows, k]
+    def _poisson_inputs(self) -> tuple[np.ndarray, ...]:
+        """Where the Poisson kernel finds each env's pmf row and prior centre at its time."""
+        if self.fixed_time:  # looked up by step number inside the kernel
+            return self._pmf_seq, self.steps, self._centre_seq, self.steps
         s = self.scenario
-        envs = np.arange(self.n_envs)
-        c = self._interp_envs(self._forecast, envs)
+        c = self._interp_envs(self._forecast, self._rows)
         cx, cy = self.grid.nearest_cell(c[:, 0], c[:, 1])
         lam = poisson_lambda(np.maximum(self.time_s, s.t0_s), s.t0_s, s.poisson_mp)
         pmf = np.broadcast_to(_pmf_rows(lam, self._n_k - 1), (self.n_envs, self._n_k))
-        return np.ascontiguousarray(pmf), np.stack([cx, cy], axis=1)
+        centres = np.stack([cx, cy], axis=1)[:, None, :]
+        return np.ascontiguousarray(pmf), self._rows, centres, np.zeros_like(self._rows)
 
     @property
     def belief(self) -> np.ndarray:
@@ -303,10 +302,9 @@ class SearchCore:
                 self.pf.maybe_resample([ep.belief_rng for ep in self.episodes for _ in range(T)])
             swept = swept.reshape(B, T)
         else:
-            pmf, centres = self._poisson_inputs()
             survival = self.survival if envs is None else self.survival.copy()
             swept = kernels.poisson_step(
-                pmf, centres, self._inv_counts, survival, dest, factor, post
+                *self._poisson_inputs(), self._inv_counts, survival, dest, factor, post
             )[:, None]
         if envs is not None:
             rows = envs if not self.particle else (envs[:, None] * T + np.arange(T)).ravel()

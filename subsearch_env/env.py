@@ -29,13 +29,14 @@ def build_core(scenario, n_envs: int, n_sonars: int, kwargs: dict[str, Any]) -> 
 def _info_fields(core: SearchCore, sonar: int) -> dict[str, np.ndarray]:
     """The documented ``info`` keys as (B, ...) arrays, some of them views of the state."""
     cells = core.target_cell
+    n_found = core.found.sum(axis=1)
     info = {
         "elapsed_s": core.time_s,
         "step": core.steps,
         "prob_success": core.prob_success,
         "cost": core.cost[:, sonar],
-        "detected": core.found.all(axis=1),
-        "n_found": core.found.sum(axis=1),
+        "detected": n_found == core.n_targets,
+        "n_found": n_found,
         "off_grid": core.off_grid[:, sonar],
         "target_cell": cells if core.n_targets > 1 else cells[:, 0],
     }

@@ -14,12 +14,16 @@ from numba import njit
 
 
 @njit(cache=True, nogil=True)
-def poisson_step(pmf, centres, inv_counts, survival, dest, factor, belief_out):  # pragma: no cover
+def poisson_step(  # pragma: no cover
+    pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out
+):
     """Eq 4 prior times the survival map, then this step's looks (Bayes), per environment.
 
     Args:
-        pmf: (B, n_k) Poisson pmf rows (any positive scale) for each env's lambda.
-        centres: (B, 2) int64 centre cell (ix, iy) of each env's prior.
+        pmf: (R, n_k) Poisson pmf rows (any positive scale); env b uses row
+            ``min(pmf_index[b], R - 1)``.
+        centres: (B, S, 2) int64 centre cells (ix, iy); env b uses
+            ``centres[b, min(centre_index[b], S - 1)]``.
         inv_counts: (ny, nx, n_k) 1 / N_k for every centre (0 where N_k = 0).
         survival: (B, C) float64 product of (1 - q) over past looks; updated in place.
         dest: (B, K) int64 cells looked at this step.
@@ -36,19 +40,21 @@ def poisson_step(pmf, centres, inv_counts, survival, dest, factor, belief_out): 
     pre = np.empty(n_cells)
     prior = np.empty(n_cells)
     for b in range(n_env):
-        cx, cy = centres[b, 0], centres[b, 1]
+        row = pmf[min(pmf_index[b], pmf.shape[0] - 1)]
+        centre = centres[b, min(centre_index[b], centres.shape[1] - 1)]
+        cx, cy = centre[0], centre[1]
         inv = inv_counts[cy, cx]
         norm = 0.0
         for k in range(n_k):
             if inv[k] > 0.0:
-                norm += pmf[b, k]
+                norm += row[k]
         total = 0.0
         for iy in range(ny):
             dy = abs(iy - cy)
             for ix in range(nx):
                 d = dy + abs(ix - cx)
                 c = iy * nx + ix
-                p = pmf[b, d] * inv[d] / norm
+                p = row[d] * inv[d] / norm
                 prior[c] = p
                 u = p * survival[b, c]
                 pre[c] = u

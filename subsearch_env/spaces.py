@@ -46,6 +46,8 @@ def elapsed_fraction(core: SearchCore) -> np.ndarray:
 
 def check_actions(actions, n_actions: int, shape: tuple[int, ...]) -> np.ndarray:
     """Validate a batch of discrete actions; a clear ValueError instead of a wrong index."""
+    if not shape and type(actions) is int and 0 <= actions < n_actions:  # the common case
+        return np.array(actions, dtype=np.int64)
     arr = np.asarray(actions)
     if arr.dtype.kind not in "iu":
         raise ValueError(
