@@ -1,0 +1,48 @@
+"""Shared helpers of the environment tests: a stationary-target scenario and closed forms
+computed here, independently of the package (eq 4-5 by hand, Koopman q, eq 11 cost)."""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+from scipy import stats
+
+os.environ.setdefault("MPLBACKEND", "Agg")  # render_mode="human" must not open a window
+
+#: Overrides of paper-neutral that make the target and the forecast stand still: no current,
+#: no perturbation, no initial velocity, neutral buoyancy at the start depth.
+STATIONARY = dict(
+    scenario="paper-neutral",
+    mean_current_ms=(0.0, 0.0),
+    perturbation_speed_ms=(0.0, 0.0),
+    randomize=False,
+    initial_velocity_ms=(0.0, 0.0, 0.0),
+    mass_excess=0.0,
+)
+
+
+def prior_ref(nx: int, ny: int, cx: int, cy: int, t_s: float, t0_s: float, mp: float):
+    """Eq 4-5 from scratch: Poisson(k; m_p + ln(t/t0)) / N_k, flat (ix + nx * iy), sum 1."""
+    lam = mp + math.log(t_s / t0_s)
+    iy, ix = np.mgrid[0:ny, 0:nx]
+    k = (np.abs(ix - cx) + np.abs(iy - cy)).ravel()
+    n_k = np.bincount(k)
+    p = stats.poisson.pmf(k, lam) / n_k[k]
+    return p / p.sum()
+
+
+def koopman_q(sweep_width_m: float, speed_ms: float, step_s: float, cell_m: float) -> float:
+    """q = 1 - exp(-W L / A) for one sweep: track L = speed * t_i inside a cell of area A."""
+    return 1.0 - math.exp(-sweep_width_m * speed_ms * step_s / cell_m**2)
+
+
+def cost_ref(key: str) -> float:
+    """Eq 11: C_i = (C1 + C2) / sum over the detection group, from the catalog's raw costs."""
+    from subsearch_env.sensors import load_catalog
+
+    cat = load_catalog()
+    group = [e for e in cat.values() if e.function == cat[key].function]
+    total = sum(e.purchase_cost_usd + e.maintenance_cost_usd for e in group)
+    return (cat[key].purchase_cost_usd + cat[key].maintenance_cost_usd) / total
