@@ -103,7 +103,7 @@ class SearchCore:
         self._setup_moves()
 
         self.drift = DriftModel(s)
-        self.bank = EpisodeBank(s, self.drift, T, n_streams=B)
+        self.bank = EpisodeBank(s, self.drift, T, n_sonars=K, n_streams=B)
         self.episodes: list[Episode | None] = [None] * B
         self.particle = s.belief_mode == "particle"
         self._times = self.bank.times_s
@@ -122,8 +122,7 @@ class SearchCore:
         self._post = np.zeros((B, C) if s.belief_mode == "poisson" else (B * T, C))
         self._combined = np.zeros((B, C)) if (T > 1 and s.belief_mode == "particle") else None
         self._targets_xy = np.zeros((B, T, len(self._times), 2))
-        self._no_draws = np.zeros((0, T, K))
-        self._random_detection = bool((self.q < 1.0).any())
+        self._draws = np.zeros((B, H + 1, T, K))  # the episodes' detection uniforms
         self._step_durations = np.full(B, s.step_s)
         self._step_durations.flags.writeable = False
         self._rows = np.arange(B)
@@ -202,6 +201,7 @@ class SearchCore:
             ep = self.bank.next(int(b))
             self.episodes[b] = ep
             self._targets_xy[b] = ep.targets_xy
+            self._draws[b, 1:] = ep.detect_draws
             start = ep.scenario.sonar_start_m or ep.scenario.initial_position_m[:2]
             self.sonar_cell[b] = self.grid.label_of(*self.grid.nearest_cell(*start))
             if self.particle:
@@ -286,29 +286,39 @@ class SearchCore:
         return self._post.reshape(self.n_envs, self.n_targets, self.n_cells)
 
     def _update_belief(self, dest: np.ndarray, factor: np.ndarray, envs=None) -> np.ndarray:
-        """Predict every target's belief to the current times, apply the looks (cells
-        ``dest`` with factors 1 - q) and store the posteriors; ``envs``: only those rows
-        are stored (a reset). Returns the probability that the looks detect each target
-        under the predicted belief: (B, T), or (B, 1) in Poisson mode (all targets alike)."""
-        B, T = self.n_envs, self.n_targets
-        post = self._post if envs is None else np.empty_like(self._post)
+        """Predict each target's belief to the current time, apply the looks (cells ``dest``,
+        factors 1 - q) and store the posteriors, for every env or only ``envs`` (a reset).
+
+        Returns the probability that the looks detect each target under the predicted
+        belief: (E, T), or (E, 1) in Poisson mode (all targets alike)."""
+        T, P = self.n_targets, getattr(self, "n_particles", 0)
+        rows = slice(None) if envs is None else envs
         if self.particle:
-            pos = self.pf.state.position
+            frows = rows if envs is None else (envs[:, None] * T + np.arange(T)).ravel()
+            if envs is None:
+                pos, w, post = self.pf.state.position, self.pf._w, self._post
+            else:
+                pos = self.pf.state.position[(frows[:, None] * P + np.arange(P)).ravel()]
+                w, post = self.pf._w[frows], np.empty((len(frows), self.n_cells))
             swept, ess = kernels.particle_step(
-                pos[:, 0], pos[:, 1], self.pf._w, T, dest, factor,
+                pos[:, 0], pos[:, 1], w, T, dest[rows], factor[rows],
                 self.scenario.cell_size_m, self.nx, self.ny, post,
             )
-            if (ess < self.scenario.resample_threshold * self.n_particles).any():
+            if envs is not None:
+                self.pf._w[frows], self._post[frows] = w, post
+            elif (ess < self.scenario.resample_threshold * P).any():
                 self.pf.maybe_resample([ep.belief_rng for ep in self.episodes for _ in range(T)])
-            swept = swept.reshape(B, T)
+            swept = swept.reshape(-1, T)
         else:
-            survival = self.survival if envs is None else self.survival.copy()
+            pmf, pmf_index, centres, centre_index = self._poisson_inputs()
+            post = self._post if envs is None else np.empty((len(envs), self.n_cells))
+            survival = self.survival if envs is None else self.survival[envs]
             swept = kernels.poisson_step(
-                *self._poisson_inputs(), self._inv_counts, survival, dest, factor, post
+                pmf, pmf_index[rows], centres[rows], centre_index[rows], self._inv_counts,
+                survival, dest[rows], factor[rows], post,
             )[:, None]
-        if envs is not None:
-            rows = envs if not self.particle else (envs[:, None] * T + np.arange(T)).ravel()
-            self._post[rows] = post[rows]
+            if envs is not None:
+                self._post[envs], self.survival[envs] = post, survival
         if self._combined is not None:
             alive = ~self.found
             n = np.maximum(alive.sum(axis=1, keepdims=True), 1)
@@ -345,14 +355,10 @@ class SearchCore:
             duration = s.step_s + transit.max(axis=1)
         if self.particle:
             self._drift_particles(duration)
-        if self._random_detection:  # one uniform per look and target, from each env's stream
-            draws = np.stack([ep.detect_rng.random((T, K)) for ep in self.episodes])
-        else:
-            draws = self._no_draws
         alive = ~self.found
         factor, detected = kernels.advance_and_detect(
             dest, duration, self.time_s, self.steps, self.sonar_cell, self.track,
-            self._targets_xy, self._times, self.target_cell, self.found, self.q, draws,
+            self._targets_xy, self._times, self.target_cell, self.found, self.q, self._draws,
             s.cell_size_m, self.nx, self.ny, s.horizon_s,
         )
         # The belief: predicted to t', then Bayes with every look of the team.

@@ -7,8 +7,10 @@ perturbation: the predicted centre of the paper's Poisson prior). So every polic
 seed s faces the same targets.
 
 Episode ``j`` of a stream seeded with ``entropy`` draws everything from
-``SeedSequence(entropy, spawn_key=(j,))``, split into four streams (scenario, targets,
-belief, detection). An :class:`EpisodeBank` serves one such stream per environment and
+``SeedSequence(entropy, spawn_key=(j,))``, split into two streams: the episode stream
+(the scenario sample, then the targets' perturbations, then one uniform per step, target
+and sonar for the detection draws) and the belief stream (particle-filter cloud, noise and
+resampling). An :class:`EpisodeBank` serves one such stream per environment and
 simulates the episodes of many streams in one vectorised drift call when the drift model
 has no stochastic forcing; with diffusion or a correlated perturbation each episode is
 simulated on its own so that its noise comes from its own stream. Either way episode ``j``
@@ -26,13 +28,13 @@ from .scenario import Scenario
 
 
 class _LazyStreams:
-    """The four generators of one episode, created on first use (they cost ~15 µs each)."""
+    """The generators of one episode, created on first use (each costs ~30 µs)."""
 
     __slots__ = ("_seqs", "_gens")
 
     def __init__(self, entropy: int, index: int) -> None:
-        self._seqs = np.random.SeedSequence(entropy, spawn_key=(index,)).spawn(4)
-        self._gens: list[np.random.Generator | None] = [None] * 4
+        self._seqs = np.random.SeedSequence(entropy, spawn_key=(index,)).spawn(2)
+        self._gens: list[np.random.Generator | None] = [None] * 2
 
     def get(self, i: int) -> np.random.Generator:
         g = self._gens[i]
@@ -41,7 +43,7 @@ class _LazyStreams:
         return g
 
 
-SCENARIO, TARGETS, BELIEF, DETECTION = range(4)
+EPISODE, BELIEF = range(2)
 
 
 @dataclass
@@ -54,12 +56,15 @@ class Episode:
             the search-interval boundaries t0 + k t_i, k = 0..n (eq 6).
         targets_xy: (n_targets, n_times, 2) true horizontal positions of the targets.
         forecast_xy: (n_times, 2) drift forecast without perturbation (Poisson centre).
+        detect_draws: (n, n_targets, n_sonars) uniforms: a look of sonar k at target j
+            in step i (1-based) succeeds when ``detect_draws[i - 1, j, k] < q``.
     """
 
     scenario: Scenario
     times_s: np.ndarray
     targets_xy: np.ndarray
     forecast_xy: np.ndarray
+    detect_draws: np.ndarray
     streams: _LazyStreams = field(repr=False)
 
     @property
@@ -67,10 +72,6 @@ class Episode:
         """Stream for the belief (particle-filter cloud, its noise and resampling)."""
         return self.streams.get(BELIEF)
 
-    @property
-    def detect_rng(self) -> np.random.Generator:
-        """Stream for the detection draws (q < 1)."""
-        return self.streams.get(DETECTION)
 
 
 class EpisodeBank:
@@ -80,15 +81,17 @@ class EpisodeBank:
         scenario: the (possibly randomised) scenario.
         drift: the shared drift model (ocean) used for the targets and the forecast.
         n_targets: hidden targets per episode.
+        n_sonars: searchers (for the detection draws).
         n_streams: one stream per environment.
         max_batch: most episodes a stream simulates ahead.
     """
 
     def __init__(self, scenario: Scenario, drift: DriftModel, n_targets: int = 1,
-                 n_streams: int = 1, max_batch: int = 64) -> None:
+                 n_sonars: int = 1, n_streams: int = 1, max_batch: int = 64) -> None:
         self.scenario = scenario
         self.drift = drift
         self.n_targets = n_targets
+        self.n_sonars = n_sonars
         self.max_batch = max_batch
         k = np.arange(scenario.horizon_steps + 1)
         self.times_s = np.concatenate([[0.0], scenario.t0_s + scenario.step_s * k])
@@ -132,19 +135,22 @@ class EpisodeBank:
             self._pools[s].append(ep)
 
     def _simulate(self, requests: list[tuple[int, int, int]]) -> list[Episode]:
-        scenarios, states, streams = [], [], []
+        scenarios, states, streams, draws = [], [], [], []
+        shape = (self.scenario.horizon_steps, self.n_targets, self.n_sonars)
         for _, entropy, j in requests:
             st = _LazyStreams(entropy, j)
-            ep = self.scenario.sample_episode(st.get(SCENARIO))
+            rng = st.get(EPISODE)
+            ep = self.scenario.sample_episode(rng)
             # The targets and, last, the forecast particle (no perturbation).
-            pair = self.drift.initial_state(self.n_targets + 1, st.get(TARGETS), scenario=ep)
+            pair = self.drift.initial_state(self.n_targets + 1, rng, scenario=ep)
             pair.perturbation[-1] = 0.0
+            draws.append(rng.random(shape))
             scenarios.append(ep)
             states.append(pair)
             streams.append(st)
         state = DriftState.concatenate(states)
         # With stochastic forcing there is exactly one episode per call: its own stream.
-        noise_rng = streams[0].get(TARGETS)
+        noise_rng = streams[0].get(EPISODE)
         xy = np.empty((len(self.times_s), len(state.position), 2))
         xy[0] = state.position[:, :2]
         for k, gap in enumerate(np.diff(self.times_s), start=1):
@@ -158,6 +164,7 @@ class EpisodeBank:
                 times_s=self.times_s,
                 targets_xy=np.ascontiguousarray(xy[i, : self.n_targets]),
                 forecast_xy=np.ascontiguousarray(xy[i, self.n_targets]),
+                detect_draws=draws[i],
                 streams=streams[i],
             )
             for i, ep in enumerate(scenarios)

@@ -188,8 +188,9 @@ def advance_and_detect(  # pragma: no cover
     Moves the sonars to ``dest``, advances ``clock`` by ``duration`` and ``steps`` by one,
     records the track, places each target at the new time (linear between the trajectory
     samples ``times``; -1 off the grid) and finds every undetected target in a swept cell:
-    with probability q per look, decided by ``draws`` (B, T, K) uniforms when q < 1 (an
-    empty array when every q is 1). A sweep that would end after ``horizon_s`` is no look.
+    with probability q per look: look k at target j in step i succeeds when
+    ``draws[b, i, j, k] < q[k]`` (the episode's pre-drawn uniforms). A sweep that would end
+    after ``horizon_s`` is no look.
 
     Returns:
         factor (B, K): 1 - q of each look (1 for a sweep that ended after the horizon);
@@ -201,7 +202,6 @@ def advance_and_detect(  # pragma: no cover
     horizon_steps = track.shape[1] - 1
     factor = np.ones((n_env, n_son))
     detected = np.zeros((n_env, n_tgt), dtype=np.bool_)
-    use_draws = draws.shape[0] > 0
     for b in range(n_env):
         t = clock[b] + duration[b]
         clock[b] = t
@@ -228,7 +228,7 @@ def advance_and_detect(  # pragma: no cover
             if found[b, j] or not ok or cell < 0:
                 continue
             for k in range(n_son):
-                if dest[b, k] == cell and (not use_draws or draws[b, j, k] < q[k]):
+                if dest[b, k] == cell and draws[b, row, j, k] < q[k]:
                     detected[b, j] = True
             if detected[b, j]:
                 found[b, j] = True
