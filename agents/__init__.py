@@ -1,23 +1,61 @@
-"""Search policies for subsearch-env: the paper's greedy baseline, patterns, random, PPO.
+"""Search policies for subsearch-env: the paper's greedy baseline, its travel-discounted
+variant, the IAMSAR patterns (parallel sweep, expanding square, sector), random.
 
 ``make_policy(name, env=env, **kw)`` builds one; every policy has ``reset(seed=None)`` and
-``act(observation, info)`` and sees only what a learned policy sees.
+``act(observation, info)`` and sees only what a learned policy sees (the observation; static
+facts of the env in an :class:`EnvSpec`). The same policy plays the Gymnasium env
+(``act(obs, info) -> int``) and the PettingZoo multi-sonar env (``act(observations, infos)
+-> {agent: action}``, the K sonars planned jointly); see :mod:`agents.base`.
+
+| name                | policy                                                               |
+|---------------------|----------------------------------------------------------------------|
+| `greedy`            | paper §3.1: most probable cell (K sonars: distinct cells, assignment) |
+| `greedy-discounted` | greedy on probability x discount ** travel steps, horizon-aware      |
+| `sweep`             | IAMSAR parallel-track sweep of the effort-limited area about datum   |
+| `expanding-square`  | IAMSAR expanding square from the datum                               |
+| `sector`            | IAMSAR sector search about the datum                                 |
+| `random`            | uniformly random on-grid moves / cells                               |
+
+(``ppo`` is provided by the training issue.)
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from .base import EnvSpec, Policy
-from .greedy import GreedyPolicy, RandomPolicy
+from .base import EnvSpec, Policy, SearchPolicy, TeamView
+from .greedy import DiscountedGreedyPolicy, GreedyPolicy, RandomPolicy
+from .patterns import ExpandingSquarePolicy, SectorPolicy, SweepPolicy
 
-POLICIES = {"greedy": GreedyPolicy, "random": RandomPolicy}
+POLICIES: dict[str, type] = {
+    "greedy": GreedyPolicy,
+    "greedy-discounted": DiscountedGreedyPolicy,
+    "sweep": SweepPolicy,
+    "expanding-square": ExpandingSquarePolicy,
+    "sector": SectorPolicy,
+    "random": RandomPolicy,
+}
+"""Policy classes by name; each is built as ``cls(spec, **kwargs)``."""
 
-__all__ = ["POLICIES", "EnvSpec", "GreedyPolicy", "Policy", "RandomPolicy", "make_policy"]
+__all__ = [
+    "POLICIES",
+    "DiscountedGreedyPolicy",
+    "EnvSpec",
+    "ExpandingSquarePolicy",
+    "GreedyPolicy",
+    "Policy",
+    "RandomPolicy",
+    "SearchPolicy",
+    "SectorPolicy",
+    "SweepPolicy",
+    "TeamView",
+    "make_policy",
+]
 
 
 def make_policy(name: str, env=None, spec: EnvSpec | None = None, **kwargs: Any) -> Policy:
-    """A policy by name for ``env`` (or for an explicit :class:`EnvSpec`)."""
+    """A policy by name for ``env`` (a SubSearch Gymnasium, vector or PettingZoo env), or for
+    an explicit :class:`EnvSpec`; ``kwargs`` go to the policy's constructor."""
     if name not in POLICIES:
         raise ValueError(f"policy={name!r} is not one of {sorted(POLICIES)}")
     if spec is None:

@@ -499,9 +499,49 @@ ECONOMICS = Subcommand(
 
 
 # ---------------------------------------------------------------------------------------
+# evaluate (the harness lives in train/evaluate.py)
+# ---------------------------------------------------------------------------------------
+def _add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
+    from train.evaluate import add_arguments
+
+    add_arguments(p)
+
+
+def _run_evaluate(args: argparse.Namespace) -> int:
+    from train.evaluate import run
+
+    return run(args)
+
+
+def _evaluate_epilog() -> str:
+    from train.evaluate import EPILOG
+
+    return _dedent(EPILOG)
+
+
+EVALUATE = Subcommand(
+    name="evaluate",
+    help="compare the baselines (greedy, IAMSAR patterns, random) on the same seeded episodes",
+    description=_dedent(
+        """
+        Play every policy on the same N seeded episodes (seed s: the same target for all) and
+        report per policy the success rate (target found within the horizon), the mean and
+        median time to detection, the restricted mean time (censored at the horizon), the
+        mean equipment cost, the cost per success and the mean return, with 95% bootstrap CIs
+        and the paired difference in success against the paper's greedy baseline. --sonars K
+        plays the PettingZoo multi-sonar environment.
+        """
+    ),
+    epilog=_evaluate_epilog(),
+    add_arguments=_add_evaluate_arguments,
+    run=_run_evaluate,
+)
+
+
+# ---------------------------------------------------------------------------------------
 # the program
 # ---------------------------------------------------------------------------------------
-SUBCOMMANDS: list[Subcommand] = [SIMULATE, ECONOMICS]
+SUBCOMMANDS: list[Subcommand] = [SIMULATE, ECONOMICS, EVALUATE]
 """Subcommands in ``--help`` order; later jobs (train, evaluate, paper) are appended here."""
 
 

@@ -1,0 +1,671 @@
+"""Evaluation harness: every policy plays the same seeded episodes; success, time, cost.
+
+Protocol. Episode i of an evaluation with seed ``s`` is the first episode of an environment
+reset with ``seed = episode_seeds(s, N)[i]``, so every policy faces the same target on it
+(the target is drawn at reset from the env's own stream, before any action), and the first
+M episodes of an N-episode run are those of an M-episode run. Single-sonar runs are batched
+over :class:`~subsearch_env.SubSearchVectorEnv` (one policy instance per sub-environment;
+sub-environment b reset with seed s plays exactly ``SubSearchEnv.reset(seed=s)``); multi-sonar
+runs (``sonars=K > 1``) play :func:`~subsearch_env.parallel_env` one episode at a time, the
+team planned jointly. Policies get the observation and ``info`` without ``target_cell``;
+the evaluator reads ``detected``, ``elapsed_s`` and ``cost`` from ``info``. Policies with their
+own randomness are reset with a seed derived from the episode's.
+
+Per policy (``Evaluation.summary``):
+
+* ``success_rate``: fraction of episodes in which the target is found within the horizon,
+  with a 95% bootstrap CI (``scipy.stats.bootstrap``, BCa, fixed generator);
+* ``mean_time_to_detect_s`` / ``median_time_to_detect_s``: time from the first search t0 to
+  the detection (``info["elapsed_s"] - t0`` at the detecting step), over the successes;
+* ``restricted_mean_time_s``: mean of min(T, tau) over all episodes, tau = horizon - t0 (an
+  undetected episode counts tau: the restricted mean survival time, censored at the horizon);
+* ``mean_cost``: equipment cost of the episode (``info["cost"]``, summed over the sonars);
+  ``cost_per_success``: total cost over the number of successes;
+* ``mean_return``: episode return (K sonars: the mean of the agents' returns);
+* ``paired_success_diff_vs_greedy``: [estimate, lo, hi] of the mean paired difference in
+  success against ``greedy`` on the same episodes (greedy is always evaluated: it is the
+  reference), and the same for the restricted mean time;
+* ``detection_curve``: the fraction of episodes detected by each time (the cumulative
+  detection probability against elapsed time of the paper's Fig 9b/10).
+
+Outputs (each written atomically: temporary file, then ``os.replace``): JSON (sorted keys,
+floats with 10 significant digits: the same evaluation writes the same bytes), a Markdown
+table and a figure of the detection curves.
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import json
+import math
+import os
+import warnings
+import zlib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "DEFAULT_POLICIES",
+    "EpisodeRecords",
+    "Evaluation",
+    "add_arguments",
+    "bootstrap_ci",
+    "episode_seeds",
+    "evaluate",
+    "play",
+    "run",
+    "summarise",
+]
+
+DEFAULT_POLICIES = ("greedy", "greedy-discounted", "sweep", "expanding-square", "sector", "random")
+REFERENCE = "greedy"
+N_RESAMPLES = 4000
+_ENV_OPTIONS = ("action_mode", "reward_mode", "travel_cost", "equipment", "n_targets")
+_FLOAT_DIGITS = 10
+
+
+# ------------------------------------------------------------------------------ seeds
+def episode_seeds(seed: int, n: int) -> list[int]:
+    """The env seeds of the n episodes of an evaluation seeded ``seed`` (a prefix-stable
+    sequence: the first m of n are the m of a shorter run; distinct seeds do not overlap)."""
+    if n == 0:
+        return []
+    state = np.random.SeedSequence([int(seed), 0x5EA5C4]).generate_state(n, dtype=np.uint32)
+    return [int(v) for v in state]
+
+
+def policy_seed(env_seed: int) -> int:
+    """The seed a policy is reset with on the episode of env seed ``env_seed``."""
+    return int(np.random.SeedSequence([int(env_seed), 0xA9E47]).generate_state(1)[0])
+
+
+def _policy_info(info: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in info.items() if k != "target_cell"}
+
+
+class _SlotInfo(Mapping):
+    """Sub-environment ``b``'s ``info`` from the vector env's batched info, read lazily and
+    without ``target_cell`` (which a policy must never see)."""
+
+    __slots__ = ("_infos", "_keys", "_b")
+
+    def __init__(self, infos: dict[str, Any], keys: list[str], b: int) -> None:
+        self._infos, self._keys, self._b = infos, keys, b
+
+    def __getitem__(self, key: str) -> Any:
+        if key not in self._keys:
+            raise KeyError(key)
+        return self._infos[key][self._b]
+
+    def __iter__(self):
+        return iter(self._keys)
+
+    def __len__(self) -> int:
+        return len(self._keys)
+
+
+# ------------------------------------------------------------------------------ playing
+@dataclass
+class EpisodeRecords:
+    """Per-episode outcomes of one policy, arrays over the episodes (in seed order)."""
+
+    seeds: np.ndarray
+    detected: np.ndarray  # bool
+    time_to_detect_s: np.ndarray  # NaN when not detected
+    cost: np.ndarray
+    ret: np.ndarray
+    steps: np.ndarray
+
+
+def _empty_records(seeds: Sequence[int]) -> EpisodeRecords:
+    n = len(seeds)
+    return EpisodeRecords(
+        seeds=np.asarray(seeds, dtype=np.int64),
+        detected=np.zeros(n, dtype=bool),
+        time_to_detect_s=np.full(n, np.nan),
+        cost=np.zeros(n),
+        ret=np.zeros(n),
+        steps=np.zeros(n, dtype=np.int64),
+    )
+
+
+def _make_env_kwargs(action_mode, travel_cost, overrides) -> dict[str, Any]:
+    kw = dict(overrides or {})
+    kw["action_mode"] = action_mode
+    if travel_cost is not None:
+        kw["travel_cost"] = travel_cost
+    return kw
+
+
+def play(
+    policy: str,
+    seeds: Sequence[int],
+    *,
+    scenario: Any = "benchmark",
+    sonars: int = 1,
+    action_mode: str = "move",
+    travel_cost: bool | None = None,
+    overrides: dict[str, Any] | None = None,
+    policy_kwargs: dict[str, Any] | None = None,
+    batch: int = 64,
+    on_episode: Callable[[], None] | None = None,
+) -> EpisodeRecords:
+    """Play policy ``policy`` (a name of :data:`agents.POLICIES`) on the episodes of the env
+    ``seeds``; returns its :class:`EpisodeRecords`. ``overrides``: scenario fields and env
+    options (e.g. ``equipment``); ``on_episode`` is called once per finished episode."""
+    env_kw = _make_env_kwargs(action_mode, travel_cost, overrides)
+    if sonars == 1:
+        return _play_vector(policy, seeds, scenario, env_kw, policy_kwargs or {}, batch,
+                            on_episode)
+    return _play_team(policy, seeds, scenario, sonars, env_kw, policy_kwargs or {}, on_episode)
+
+
+def _play_vector(policy, seeds, scenario, env_kw, policy_kwargs, batch, on_episode):
+    from agents import EnvSpec, make_policy
+    from subsearch_env import SubSearchVectorEnv
+
+    seeds = list(seeds)
+    rec = _empty_records(seeds)
+    if not seeds:
+        return rec
+    B = max(1, min(int(batch), len(seeds)))
+    venv = SubSearchVectorEnv(B, scenario=scenario, **env_kw)
+    t0 = venv.scenario.t0_s
+    spec = EnvSpec.of(venv)
+    policies = [make_policy(policy, spec=spec, **policy_kwargs) for _ in range(B)]
+    for start in range(0, len(seeds), B):
+        chunk = seeds[start : start + B]
+        n = len(chunk)
+        padded = chunk + [chunk[-1]] * (B - n)  # spare slots replay the last seed, unread
+        obs, infos = venv.reset(seed=padded)
+        for b in range(n):
+            policies[b].reset(seed=policy_seed(chunk[b]))
+        active = np.zeros(B, dtype=bool)
+        active[:n] = True
+        ret = np.zeros(B)
+        steps = np.zeros(B, dtype=np.int64)
+        info_keys = [k for k in infos if not k.startswith("_") and k != "target_cell"]
+        while active.any():
+            actions = np.zeros(B, dtype=np.int64)
+            for b in np.flatnonzero(active):
+                ob = {k: v[b] for k, v in obs.items()}
+                inf = _SlotInfo(infos, info_keys, int(b))
+                actions[b] = policies[b].act(ob, inf)
+            obs, rewards, terminated, truncated, infos = venv.step(actions)
+            ret[active] += rewards[active]
+            steps[active] += 1
+            done = active & (terminated | truncated)
+            for b in np.flatnonzero(done):
+                i = start + b
+                rec.detected[i] = bool(infos["detected"][b])
+                if rec.detected[i]:
+                    rec.time_to_detect_s[i] = float(infos["elapsed_s"][b]) - t0
+                rec.cost[i] = float(infos["cost"][b])
+                rec.ret[i] = ret[b]
+                rec.steps[i] = steps[b]
+                if on_episode is not None:
+                    on_episode()
+            active &= ~done
+    venv.close()
+    return rec
+
+
+def _play_team(policy, seeds, scenario, sonars, env_kw, policy_kwargs, on_episode):
+    from agents import make_policy
+    from subsearch_env import parallel_env
+
+    seeds = list(seeds)
+    rec = _empty_records(seeds)
+    env = parallel_env(n_sonars=sonars, scenario=scenario, **env_kw)
+    t0 = env.unwrapped.scenario.t0_s
+    pol = make_policy(policy, env=env, **policy_kwargs)
+    for i, s in enumerate(seeds):
+        obs, infos = env.reset(seed=s)
+        pol.reset(seed=policy_seed(s))
+        total, steps = 0.0, 0
+        last = None
+        while env.agents:
+            actions = pol.act(obs, {a: _policy_info(v) for a, v in infos.items()})
+            obs, rewards, _, _, infos = env.step(actions)
+            total += float(np.mean(list(rewards.values())))
+            steps += 1
+            last = infos
+        first = next(iter(last.values()))
+        rec.detected[i] = bool(first["detected"])
+        if rec.detected[i]:
+            rec.time_to_detect_s[i] = float(first["elapsed_s"]) - t0
+        rec.cost[i] = float(sum(v["cost"] for v in last.values()))
+        rec.ret[i] = total
+        rec.steps[i] = steps
+        if on_episode is not None:
+            on_episode()
+    env.close()
+    return rec
+
+
+# ------------------------------------------------------------------------------ statistics
+def bootstrap_ci(x: np.ndarray, seed: int, confidence: float = 0.95) -> tuple[float, float]:
+    """95% bootstrap CI of the mean of ``x`` (BCa; percentile if BCa is undefined); a
+    constant sample gives [x, x]; an empty one NaNs."""
+    from scipy import stats
+
+    x = np.asarray(x, dtype=np.float64)
+    if x.size == 0:
+        return math.nan, math.nan
+    if np.all(x == x[0]):
+        return float(x[0]), float(x[0])
+    # scipy >= 1.15 takes ``rng``; older versions the same generator as ``random_state``.
+    rng_kw = "rng" if "rng" in inspect.signature(stats.bootstrap).parameters else "random_state"
+    for method in ("BCa", "percentile"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = stats.bootstrap(
+                (x,),
+                np.mean,
+                n_resamples=N_RESAMPLES,
+                confidence_level=confidence,
+                method=method,
+                **{rng_kw: np.random.default_rng(seed)},
+            )
+        lo, hi = res.confidence_interval
+        if math.isfinite(lo) and math.isfinite(hi):
+            return float(lo), float(hi)
+    return math.nan, math.nan
+
+
+def _seed_of(base: int, *parts: str) -> list[int]:
+    return [int(base)] + [zlib.crc32(p.encode()) for p in parts]
+
+
+def _mean(x: np.ndarray) -> float:
+    return float(np.mean(x)) if len(x) else math.nan
+
+
+def summarise(
+    records: dict[str, EpisodeRecords], window_s: float, seed: int = 0,
+    curve_times_s: np.ndarray | None = None,
+) -> dict[str, dict[str, Any]]:
+    """Per-policy statistics (module docstring) from the per-episode records; ``window_s``
+    is tau = horizon - t0; ``curve_times_s`` the times (since t0) of the detection curve."""
+    ref = records.get(REFERENCE)
+    out: dict[str, dict[str, Any]] = {}
+    if curve_times_s is None:
+        curve_times_s = np.linspace(0.0, window_s, 49)
+    for name, r in records.items():
+        def ci(x, metric, name=name):
+            return list(bootstrap_ci(x, _seed_of(seed, name, metric)))
+
+        success = r.detected.astype(np.float64)
+        ttd = r.time_to_detect_s[r.detected]
+        restricted = np.where(r.detected, np.minimum(r.time_to_detect_s, window_s), window_s)
+        n_success = int(r.detected.sum())
+        entry: dict[str, Any] = {
+            "episodes": int(len(success)),
+            "successes": n_success,
+            "success_rate": _mean(success),
+            "success_ci": ci(success, "success"),
+            "mean_time_to_detect_s": _mean(ttd),
+            "mean_time_to_detect_ci": ci(ttd, "ttd"),
+            "median_time_to_detect_s": float(np.median(ttd)) if n_success else math.nan,
+            "restricted_mean_time_s": _mean(restricted),
+            "restricted_mean_time_ci": ci(restricted, "rmst"),
+            "mean_cost": _mean(r.cost),
+            "mean_cost_ci": ci(r.cost, "cost"),
+            "cost_per_success": float(r.cost.sum() / n_success) if n_success else math.nan,
+            "mean_return": _mean(r.ret),
+            "mean_return_ci": ci(r.ret, "return"),
+            "mean_steps": _mean(r.steps),
+        }
+        if ref is not None:
+            if not np.array_equal(ref.seeds, r.seeds):
+                raise ValueError(f"policy {name!r} played other episodes than {REFERENCE!r}")
+            d = success - ref.detected.astype(np.float64)
+            ref_restricted = np.where(
+                ref.detected, np.minimum(ref.time_to_detect_s, window_s), window_s
+            )
+            dt = restricted - ref_restricted
+            entry["paired_success_diff_vs_greedy"] = [_mean(d), *ci(d, "paired-success")]
+            entry["paired_restricted_time_diff_vs_greedy_s"] = [_mean(dt), *ci(dt, "paired-rmst")]
+        times = np.asarray(curve_times_s, dtype=np.float64)
+        detected_t = np.sort(ttd)
+        prob = np.searchsorted(detected_t, times + 1e-6, side="right") / max(len(success), 1)
+        entry["detection_curve"] = {"time_s": times.tolist(), "probability": prob.tolist()}
+        out[name] = entry
+    return out
+
+
+# ------------------------------------------------------------------------------ results
+def _clean(obj: Any) -> Any:
+    """JSON-ready: numpy to Python, floats to 10 significant digits, NaN/inf to null."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        return float(f"{v:.{_FLOAT_DIGITS}g}") if math.isfinite(v) else None
+    return obj
+
+
+@dataclass
+class Evaluation:
+    """An evaluation's settings, per-episode records and summary."""
+
+    scenario: str
+    episodes: int
+    seed: int
+    sonars: int
+    action_mode: str
+    t0_s: float
+    window_s: float
+    step_s: float
+    records: dict[str, EpisodeRecords]
+    summary: dict[str, dict[str, Any]]
+    settings: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return _clean(
+            {
+                "scenario": self.scenario,
+                "episodes": self.episodes,
+                "seed": self.seed,
+                "sonars": self.sonars,
+                "action_mode": self.action_mode,
+                "t0_s": self.t0_s,
+                "window_s": self.window_s,
+                "reference": REFERENCE,
+                "settings": self.settings,
+                "policies": self.summary,
+            }
+        )
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True, indent=2, allow_nan=False) + "\n"
+
+    def markdown(self) -> str:
+        """The results table (times in hours from the first search t0)."""
+
+        def h(v):
+            return "–" if v is None or not math.isfinite(v) else f"{v / 3600:.2f}"
+
+        def pct(v):
+            return "–" if v is None or not math.isfinite(v) else f"{100 * v:.1f}%"
+
+        def num(v, fmt="{:.3f}"):
+            return "–" if v is None or not math.isfinite(v) else fmt.format(v)
+
+        lines = [
+            f"Scenario `{self.scenario}`, {self.episodes} episodes (seed {self.seed}), "
+            f"{self.sonars} sonar{'s' if self.sonars > 1 else ''}, `{self.action_mode}` "
+            f"actions; times from the first search t0, horizon {self.window_s / 3600:.3g} h; "
+            "95% bootstrap CIs.",
+            "",
+            "| policy | success [95% CI] | Δ success vs greedy [95% CI] | mean TTD (h) "
+            "| median TTD (h) | restricted mean time (h) | mean cost | cost / success "
+            "| mean return |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for name, e in self.summary.items():
+            lo, hi = e["success_ci"]
+            diff = e.get("paired_success_diff_vs_greedy", [math.nan] * 3)
+            lines.append(
+                f"| {name} | {pct(e['success_rate'])} [{pct(lo)}, {pct(hi)}] "
+                f"| {num(100 * diff[0], '{:+.1f}')} [{num(100 * diff[1], '{:+.1f}')}, "
+                f"{num(100 * diff[2], '{:+.1f}')}] pp "
+                f"| {h(e['mean_time_to_detect_s'])} | {h(e['median_time_to_detect_s'])} "
+                f"| {h(e['restricted_mean_time_s'])} | {num(e['mean_cost'])} "
+                f"| {num(e['cost_per_success'])} | {num(e['mean_return'])} |"
+            )
+        return "\n".join(lines) + "\n"
+
+    def figure(self):
+        """Matplotlib figure: cumulative detection probability against time since the loss
+        of contact, one line per policy (the form of the paper's Fig 9b/10)."""
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(7.0, 4.5))
+        ax = fig.add_subplot()
+        for name, e in self.summary.items():
+            curve = e["detection_curve"]
+            t = (np.asarray(curve["time_s"]) + self.t0_s) / 3600.0
+            ax.step(t, curve["probability"], where="post", label=name)
+        ax.set_xlabel("time since loss of contact (h)")
+        ax.set_ylabel("cumulative probability of detection")
+        ax.set_xlim(0.0, (self.t0_s + self.window_s) / 3600.0)
+        ax.set_ylim(0.0, 1.0)
+        ax.grid(alpha=0.3)
+        ax.set_title(
+            f"{self.scenario}: {self.episodes} seeded episodes, {self.sonars} sonar(s), "
+            f"{self.action_mode} actions",
+            fontsize=10,
+        )
+        ax.legend(fontsize=8, loc="upper left")
+        fig.tight_layout()
+        return fig
+
+    def write(
+        self,
+        json_path: str | os.PathLike[str] | None = None,
+        markdown_path: str | os.PathLike[str] | None = None,
+        plot_path: str | os.PathLike[str] | None = None,
+    ) -> list[Path]:
+        """Write the requested outputs atomically; returns the paths written."""
+        from subsearch_env.plots import atomic_output, save_figure
+
+        written = []
+        for path, text in ((json_path, self.to_json), (markdown_path, self.markdown)):
+            if path is None:
+                continue
+            body = text()
+            with atomic_output(path) as tmp:
+                Path(tmp).write_text(body, encoding="utf-8")
+            written.append(Path(path))
+        if plot_path is not None:
+            save_figure(self.figure(), plot_path)
+            written.append(Path(plot_path))
+        return written
+
+
+def evaluate(
+    scenario: Any = "benchmark",
+    policies: Sequence[str] = DEFAULT_POLICIES,
+    *,
+    episodes: int = 200,
+    seed: int = 0,
+    sonars: int = 1,
+    action_mode: str = "move",
+    travel_cost: bool | None = None,
+    overrides: dict[str, Any] | None = None,
+    policy_kwargs: dict[str, dict[str, Any]] | None = None,
+    batch: int = 64,
+    progress: bool = False,
+) -> Evaluation:
+    """Play every policy (plus ``greedy``, the reference) on the same ``episodes`` seeded
+    episodes and summarise (module docstring). ``policy_kwargs``: constructor arguments by
+    policy name (e.g. ``{"greedy-discounted": {"discount": 0.9}}``)."""
+    from agents import POLICIES
+    from subsearch_env.scenario import Scenario, load_scenario
+
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+        raise ValueError(f"episodes={episodes!r}: expected an integer >= 1")
+    if isinstance(sonars, bool) or not isinstance(sonars, (int, np.integer)) or sonars < 1:
+        raise ValueError(f"sonars={sonars!r}: expected an integer >= 1")
+    names = list(dict.fromkeys(policies))
+    for name in names:
+        if name not in POLICIES:
+            raise ValueError(f"policy={name!r} is not one of {sorted(POLICIES)}")
+    if REFERENCE not in names:
+        names.insert(0, REFERENCE)
+    policy_kwargs = policy_kwargs or {}
+    scenario_fields = {k: v for k, v in (overrides or {}).items() if k not in _ENV_OPTIONS}
+    scn = load_scenario(scenario, **scenario_fields)
+    label = scenario.name if isinstance(scenario, Scenario) else str(scenario)
+    seeds = episode_seeds(seed, int(episodes))
+    from tqdm.auto import tqdm
+
+    records: dict[str, EpisodeRecords] = {}
+    with tqdm(total=len(names) * len(seeds), disable=not progress, unit="ep",
+              desc="evaluate", dynamic_ncols=True) as bar:
+        for name in names:
+            bar.set_postfix_str(name)
+            records[name] = play(
+                name,
+                seeds,
+                scenario=scenario,
+                sonars=int(sonars),
+                action_mode=action_mode,
+                travel_cost=travel_cost,
+                overrides=overrides,
+                policy_kwargs=policy_kwargs.get(name, {}),
+                batch=batch,
+                on_episode=bar.update,
+            )
+    window = scn.horizon_s - scn.t0_s
+    curve_times = np.linspace(0.0, window, scn.horizon_steps + 1)
+    summary = summarise(records, window, seed, curve_times)
+    settings = {
+        "overrides": {k: (list(v) if isinstance(v, tuple) else v)
+                      for k, v in sorted((overrides or {}).items())},
+        "travel_cost": travel_cost,
+        "policy_kwargs": {k: policy_kwargs[k] for k in sorted(policy_kwargs)},
+    }
+    return Evaluation(
+        scenario=label,
+        episodes=int(episodes),
+        seed=int(seed),
+        sonars=int(sonars),
+        action_mode=action_mode,
+        t0_s=float(scn.t0_s),
+        window_s=float(window),
+        step_s=float(scn.step_s),
+        records=records,
+        summary=summary,
+        settings=settings,
+    )
+
+
+# ------------------------------------------------------------------------------ CLI
+EPILOG = """
+Outputs: the Markdown table is printed; --json FILE writes the results (schema below) and,
+unless --markdown/--plot say otherwise, FILE's .md table and .png figure beside it.
+
+JSON: {"scenario", "episodes", "seed", "sonars", "action_mode", "policies": {NAME:
+{"success_rate", "success_ci": [lo, hi], "mean_time_to_detect_s", "median_time_to_detect_s",
+"restricted_mean_time_s", "mean_cost", "cost_per_success", "mean_return",
+"paired_success_diff_vs_greedy": [est, lo, hi], "detection_curve", ...}}}; times in seconds
+from the first search t0; null where undefined (no success).
+
+examples:
+  subsearch evaluate --episodes 200 --json results/benchmark.json
+  subsearch evaluate --policies greedy,sweep,random --action-mode cell --episodes 100
+  subsearch evaluate --sonars 3 --episodes 100 --json results/three-sonars.json
+  subsearch evaluate --scenario paper-drift --set horizon_steps=16 --discount 0.9
+"""
+
+
+def _policy_list(text: str) -> list[str]:
+    from agents import POLICIES
+
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError("expected a comma-separated list of policy names")
+    for n in names:
+        if n not in POLICIES:
+            raise argparse.ArgumentTypeError(
+                f"unknown policy {n!r}; choose from {', '.join(POLICIES)}"
+            )
+    return names
+
+
+def _unit_interval(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1], got {text!r}") from None
+    if not 0.0 < v <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be in (0, 1], got {text!r}")
+    return v
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``subsearch evaluate``."""
+    from train.cli import _int, _positive_int, parse_override
+
+    p.add_argument("--scenario", default="benchmark", metavar="NAME|FILE.toml",
+                   help="preset name or scenario TOML file (default: %(default)s)")
+    p.add_argument("--policies", type=_policy_list, default=list(DEFAULT_POLICIES),
+                   metavar="A,B,...",
+                   help=f"policies to compare (default: {','.join(DEFAULT_POLICIES)}); "
+                   "greedy, the reference, is always included")
+    p.add_argument("--episodes", type=_positive_int, default=200, metavar="N",
+                   help="seeded episodes per policy (default: %(default)s)")
+    p.add_argument("--seed", type=_int, default=0, metavar="S",
+                   help="evaluation seed; the same seed plays the same episodes and writes "
+                   "the same JSON (default: %(default)s)")
+    p.add_argument("--sonars", type=_positive_int, default=1, metavar="K",
+                   help="number of sonars; K > 1 plays the PettingZoo multi-sonar env "
+                   "(default: %(default)s)")
+    p.add_argument("--action-mode", choices=("move", "cell"), default="move",
+                   help="'move' (9 moves) or 'cell' (any cell) (default: %(default)s)")
+    p.add_argument("--no-travel-cost", dest="travel_cost", action="store_const", const=False,
+                   default=None, help="cell mode: do not charge transit time")
+    p.add_argument("--equipment", metavar="KEY",
+                   help="catalog key of every sonar's platform (default: the scenario's)")
+    p.add_argument("--discount", type=_unit_interval, metavar="G",
+                   help="per-step discount of greedy-discounted (default: the policy's, 0.7)")
+    p.add_argument("--set", dest="overrides", action="append", type=parse_override,
+                   default=[], metavar="KEY=VALUE",
+                   help="override a scenario field (TOML value); repeatable")
+    p.add_argument("--batch", type=_positive_int, default=64, metavar="B",
+                   help="vector-env batch size of single-sonar runs (default: %(default)s)")
+    p.add_argument("--json", type=Path, metavar="FILE.json", help="write the results here")
+    p.add_argument("--markdown", type=Path, metavar="FILE.md",
+                   help="write the table here (default with --json: FILE.md)")
+    p.add_argument("--plot", type=Path, metavar="FILE.png",
+                   help="write the detection curves here (default with --json: FILE.png)")
+    p.add_argument("--no-progress", dest="progress", action="store_false",
+                   help="do not show the progress bar (stderr)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """``subsearch evaluate``."""
+    from train.cli import _check_output_path, _check_plot_format
+
+    markdown, plot = args.markdown, args.plot
+    if args.json is not None:
+        markdown = markdown or args.json.with_suffix(".md")
+        plot = plot or args.json.with_suffix(".png")
+    for path, opt in ((args.json, "--json"), (markdown, "--markdown"), (plot, "--plot")):
+        _check_output_path(path, opt)
+    _check_plot_format(plot)
+    overrides = dict(args.overrides)
+    if args.equipment is not None:
+        overrides["equipment"] = [args.equipment] * args.sonars
+    kwargs = {"greedy-discounted": {"discount": args.discount}} if args.discount else {}
+    result = evaluate(
+        args.scenario,
+        args.policies,
+        episodes=args.episodes,
+        seed=args.seed,
+        sonars=args.sonars,
+        action_mode=args.action_mode,
+        travel_cost=args.travel_cost,
+        overrides=overrides,
+        policy_kwargs=kwargs,
+        batch=args.batch,
+        progress=args.progress,
+    )
+    written = result.write(args.json, markdown, plot)
+    print(result.markdown(), end="")
+    for path in written:
+        print(f"wrote {path}")
+    return 0
