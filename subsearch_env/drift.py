@@ -55,6 +55,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .ocean import Current, DensityProfile, Seabed, density_profile, resolved_mass_kg
 from .oceandata import current_from_scenario
@@ -392,17 +393,9 @@ class DriftModel:
         caV = st.added_mass_coefficient * st.volume
         hcda = st.drag_area
 
-        def buf() -> np.ndarray:
-            return np.empty(n)
-
-        f, fl, rho, drho, tmp, inv, az, c, beta, opb = (buf() for _ in range(10))
-        wz, h2, z2, wn, s, t, q1, q2, a1, a2, rr = (buf() for _ in range(11))
-        ib = np.empty(n, dtype=np.intp)
         gb = np.empty(n, dtype=bool)
         U = np.empty((2, n))  # water velocity
-        WH = np.empty((2, n))  # horizontal relative velocity
         noise = np.empty((2, n))
-        DX = np.empty((3, n))
 
         def water(time_s: np.ndarray) -> None:
             np.add(C, P, out=U)
@@ -427,92 +420,8 @@ class DriftModel:
             if ou or field is not None:
                 water(st.time_s + dt)
 
-            # rho and d rho / d depth by table index arithmetic (depth = -z)
-            np.multiply(z, -inv_dz, out=f)
-            np.clip(f, 0.0, i_max, out=f)
-            np.floor(f, out=fl)
-            np.copyto(ib, fl, casting="unsafe")
-            f -= fl
-            np.take(tab, ib, out=rho, mode="clip")
-            np.take(dtab, ib, out=drho, mode="clip")
-            np.multiply(f, drho, out=tmp)
-            rho += tmp
-            # 1/m_eff, dt a_z, c = dt k, beta = dt^2 omega^2
-            np.multiply(caV, rho, out=inv)
-            inv += m
-            np.reciprocal(inv, out=inv)
-            np.multiply(rho, gV, out=az)
-            az -= gm
-            az *= inv
-            az *= dt
-            np.multiply(rho, hcda, out=c)
-            c *= inv
-            c *= dt
-            np.multiply(drho, gV, out=beta)
-            beta *= inv
-            beta *= dt * dt * inv_dz
-            np.add(beta, 1.0, out=opb)
-            # right-hand side w = r + dt a_z z_hat, and |w|
-            np.subtract(V[:2], U, out=WH)
-            np.add(vz, az, out=wz)
-            np.multiply(WH[0], WH[0], out=h2)
-            np.multiply(WH[1], WH[1], out=tmp)
-            h2 += tmp
-            np.multiply(wz, wz, out=z2)
-            # start from the lower bound max(s_h, s_z) of |r'|, the exact solutions for a purely
-            # horizontal w (s (1 + c s) = |w_h|) and a purely vertical w (s (1 + beta + c s) =
-            # |w_z|): s = 2 w / (a + sqrt(a^2 + 4 c w)) for s (a + c s) = w
-            np.sqrt(h2, out=wn)
-            np.multiply(c, wn, out=s)
-            s *= 4.0
-            s += 1.0
-            np.sqrt(s, out=s)
-            s += 1.0
-            np.divide(wn, s, out=s)
-            np.abs(wz, out=wn)
-            np.multiply(c, wn, out=t)
-            t *= 4.0
-            np.multiply(opb, opb, out=tmp)
-            t += tmp
-            np.sqrt(t, out=t)
-            t += opb
-            np.divide(wn, t, out=t)
-            np.maximum(s, t, out=s)
-            s *= 2.0
-            # Newton on G(s) = s - sqrt(h2 q1^2 + z2 q2^2), q1 = 1/(1+cs), q2 = 1/(1+beta+cs)
-            for it in range(NEWTON_ITERATIONS + 1):
-                np.multiply(c, s, out=t)
-                np.add(t, 1.0, out=q1)
-                np.reciprocal(q1, out=q1)
-                np.add(t, opb, out=q2)
-                np.reciprocal(q2, out=q2)
-                if it == NEWTON_ITERATIONS:
-                    break
-                np.multiply(q1, q1, out=a1)
-                a1 *= h2
-                np.multiply(q2, q2, out=a2)
-                a2 *= z2
-                np.add(a1, a2, out=rr)
-                np.sqrt(rr, out=rr)
-                a1 *= q1
-                a2 *= q2
-                a1 += a2
-                a1 *= c  # R G'(s) = R + c (h2 q1^3 + z2 q2^3)
-                a1 += rr
-                a1 += _TINY
-                np.subtract(s, rr, out=t)
-                t *= rr
-                t /= a1
-                s -= t
-            # r' = (w_h q1, w_z q2); v' = r' + u_w
-            np.multiply(WH, q1, out=V[:2])
-            V[:2] += U
-            np.multiply(wz, q2, out=vz)
-            if any_rest:
-                V *= act
-            # x' = x + dt v' (+ diffusion)
-            np.multiply(V, dt, out=DX)
-            X += DX
+            _implicit_substep(X, V, U, resting, m, gV, gm, caV, hcda, tab, dtab, inv_dz,
+                              i_max, dt)
             if big_k > 0.0:
                 rng.standard_normal(out=noise)
                 noise *= math.sqrt(2.0 * big_k * dt)
@@ -670,3 +579,72 @@ def _check_rng(rng) -> None:
         raise ValueError(
             f"rng={rng!r}: expected a numpy.random.Generator (np.random.default_rng(seed))"
         )
+
+
+# ---------------------------------------------------------------------------------------
+# the compiled integration step
+# ---------------------------------------------------------------------------------------
+@njit(cache=True, nogil=True)
+def _implicit_substep(  # pragma: no cover
+    X, V, U, resting, m, gV, gm, caV, hcda, tab, dtab, inv_dz, i_max, dt
+):
+    """One backward-Euler sub-step of every particle not resting (module docstring).
+
+    X, V: (3, n) positions and velocities, updated in place; U: (2, n) water velocity at the
+    new time; m, gV = g V, gm = g m, caV = C_a V, hcda = 1/2 C_d A: (n,) per particle;
+    tab, dtab: the density table rho and its increment per table step (depth = -z).
+    """
+    n = X.shape[1]
+    for i in range(n):
+        if resting[i]:
+            continue
+        # rho and d rho / d depth by table index arithmetic
+        f = min(max(-X[2, i] * inv_dz, 0.0), i_max)
+        fl = np.floor(f)
+        ib = int(fl)
+        f -= fl
+        rho = tab[ib] + f * dtab[ib]
+        drho = dtab[ib]
+        # 1/m_eff, dt a_z, c = dt k, beta = dt^2 omega^2
+        inv = 1.0 / (m[i] + caV[i] * rho)
+        az = (rho * gV[i] - gm[i]) * inv * dt
+        c = rho * hcda[i] * inv * dt
+        opb = 1.0 + drho * gV[i] * inv * dt * dt * inv_dz
+        # right-hand side w = r + dt a_z z_hat
+        whx = V[0, i] - U[0, i]
+        why = V[1, i] - U[1, i]
+        wz = V[2, i] + az
+        h2 = whx * whx + why * why
+        z2 = wz * wz
+        # start from the lower bound max(s_h, s_z) of |r'|, the exact solutions for a purely
+        # horizontal w (s (1 + c s) = |w_h|) and a purely vertical w (s (1 + beta + c s) =
+        # |w_z|): s = 2 w / (a + sqrt(a^2 + 4 c w)) for s (a + c s) = w
+        wn = np.sqrt(h2)
+        s_h = wn / (1.0 + np.sqrt(1.0 + 4.0 * c * wn))
+        wa = abs(wz)
+        s_z = wa / (opb + np.sqrt(opb * opb + 4.0 * c * wa))
+        s = 2.0 * max(s_h, s_z)
+        # Newton on G(s) = s - sqrt(h2 q1^2 + z2 q2^2), q1 = 1/(1+cs), q2 = 1/(1+beta+cs)
+        q1 = 1.0
+        q2 = 1.0
+        for it in range(NEWTON_ITERATIONS + 1):
+            ct = c * s
+            q1 = 1.0 / (1.0 + ct)
+            q2 = 1.0 / (ct + opb)
+            if it == NEWTON_ITERATIONS:
+                break
+            a1 = q1 * q1 * h2
+            a2 = q2 * q2 * z2
+            rr = np.sqrt(a1 + a2)
+            den = c * (a1 * q1 + a2 * q2) + rr + _TINY  # R G'(s) = R + c (h2 q1^3 + z2 q2^3)
+            s -= (s - rr) * rr / den
+        # r' = (w_h q1, w_z q2); v' = r' + u_w; x' = x + dt v'
+        vx = whx * q1 + U[0, i]
+        vy = why * q1 + U[1, i]
+        vz = wz * q2
+        V[0, i] = vx
+        V[1, i] = vy
+        V[2, i] = vz
+        X[0, i] += dt * vx
+        X[1, i] += dt * vy
+        X[2, i] += dt * vz
