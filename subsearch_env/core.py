@@ -340,7 +340,6 @@ class SearchCore:
             rewards (B, K), terminated (B,), truncated (B,), detected_now (B, T).
         """
         s = self.scenario
-        B, K, T = self.n_envs, self.n_sonars, self.n_targets
         if self.action_mode == "move":
             dest = self._move_dest[self.sonar_cell, actions]
             self.off_grid = self._move_off[self.sonar_cell, actions]

@@ -377,35 +377,21 @@ class DriftModel:
         flat = self.seabed.is_flat
         bottom = -self.seabed.depth_m  # z of a flat seabed
 
-        X = np.ascontiguousarray(st.position.T)  # (3, n) work copies
-        V = np.ascontiguousarray(st.velocity.T)
-        P = np.ascontiguousarray(st.perturbation.T)
-        C = np.ascontiguousarray(st.current.T)
-        x, y, z = X
-        vz = V[2]
-        resting = st.resting  # updated in place
-        act = (~resting).astype(np.float64)
-        n_active = int(act.sum())
-        any_rest = n_active < n
+        pos, vel, pert = st.position, st.velocity, st.perturbation  # updated in place
+        resting = st.resting
+        n_active = n - int(np.count_nonzero(resting))
         m = st.mass
         gV = GRAVITY_MS2 * st.volume
         gm = GRAVITY_MS2 * m
         caV = st.added_mass_coefficient * st.volume
-        hcda = st.drag_area
-
-        gb = np.empty(n, dtype=bool)
-        U = np.empty((2, n))  # water velocity
-        noise = np.empty((2, n))
-
-        def water(time_s: np.ndarray) -> None:
-            np.add(C, P, out=U)
-            if field is not None:
-                np.add(U, field.velocity(X.T, time_s).T, out=U)
-
-        if field_const:
-            C = C + field.velocity(X.T[:1], st.time_s[:1]).T  # fold the constant field in
+        noise = np.empty((2, n))  # (component, particle): the draw order of the SoA kernel
+        cur = st.current
+        if field_const:  # fold the constant field into the particles' mean current
+            cur = cur + field.velocity(pos[:1], st.time_s[:1])
             field = None
-        water(st.time_s)
+        U = cur + pert  # water velocity (n, 2)
+        # A flat seabed is handled inside the kernel; a bathymetry grid after each sub-step.
+        kernel_floor = bottom if flat else -np.inf
 
         for dt in dts:
             if n_active == 0:  # everything rests on the seabed
@@ -415,42 +401,29 @@ class DriftModel:
                 e = math.exp(-dt / tau)
                 rng.standard_normal(out=noise)
                 noise *= self.perturbation_std_ms * math.sqrt(-math.expm1(-2.0 * dt / tau))
-                P *= e
-                P += noise
+                pert *= e
+                pert += noise.T
             if ou or field is not None:
-                water(st.time_s + dt)
-
-            _implicit_substep(X, V, U, resting, m, gV, gm, caV, hcda, tab, dtab, inv_dz,
-                              i_max, dt)
+                np.add(cur, pert, out=U)
+                if field is not None:
+                    U += field.velocity(pos, st.time_s + dt)
+            landed = _implicit_substep(pos, vel, U, resting, m, gV, gm, caV, st.drag_area, tab,
+                                       dtab, inv_dz, i_max, dt, kernel_floor)
             if big_k > 0.0:
                 rng.standard_normal(out=noise)
                 noise *= math.sqrt(2.0 * big_k * dt)
-                if any_rest:
-                    noise *= act
-                X[:2] += noise
+                noise[:, resting] = 0.0
+                pos[:, :2] += noise.T
             st.time_s += dt
-
-            # the surface is a lid
-            if z.max() > 0.0:
-                np.greater_equal(z, 0.0, out=gb)
-                np.minimum(z, 0.0, out=z)
-                np.minimum(vz, 0.0, out=vz, where=gb)
-            # seabed: rest where reached
-            floor_z = bottom if flat else -self.seabed.depth_at(x, y)
-            np.less_equal(z, floor_z, out=gb)
-            if any_rest:
-                gb &= ~resting
-            if gb.any():
-                resting |= gb
-                act[gb] = 0.0
-                V[:, gb] = 0.0
-                z[gb] = bottom if flat else floor_z[gb]
-                n_active = int(n - resting.sum())
-                any_rest = True
-
-        st.position[:] = X.T
-        st.velocity[:] = V.T
-        st.perturbation[:] = P.T
+            if not flat:  # rest where the bathymetry is reached
+                floor_z = -self.seabed.depth_at(pos[:, 0], pos[:, 1])
+                gb = (pos[:, 2] <= floor_z) & ~resting
+                if gb.any():
+                    resting |= gb
+                    vel[gb] = 0.0
+                    pos[gb, 2] = floor_z[gb]
+                    landed += int(np.count_nonzero(gb))
+            n_active -= landed
 
 
 # ---------------------------------------------------------------------------------------
@@ -586,20 +559,22 @@ def _check_rng(rng) -> None:
 # ---------------------------------------------------------------------------------------
 @njit(cache=True, nogil=True)
 def _implicit_substep(  # pragma: no cover
-    X, V, U, resting, m, gV, gm, caV, hcda, tab, dtab, inv_dz, i_max, dt
+    pos, vel, U, resting, m, gV, gm, caV, hcda, tab, dtab, inv_dz, i_max, dt, floor_z
 ):
     """One backward-Euler sub-step of every particle not resting (module docstring).
 
-    X, V: (3, n) positions and velocities, updated in place; U: (2, n) water velocity at the
-    new time; m, gV = g V, gm = g m, caV = C_a V, hcda = 1/2 C_d A: (n,) per particle;
-    tab, dtab: the density table rho and its increment per table step (depth = -z).
+    pos, vel: (n, 3), updated in place; U: (n, 2) water velocity at the new time; m,
+    gV = g V, gm = g m, caV = C_a V, hcda = 1/2 C_d A: (n,) per particle; tab, dtab: the
+    density table rho and its increment per table step (depth = -z). The surface is a lid
+    (z <= 0); particles reaching ``floor_z`` (a flat seabed; -inf: none) rest there.
+    Returns the number of particles that came to rest.
     """
-    n = X.shape[1]
-    for i in range(n):
+    landed = 0
+    for i in range(pos.shape[0]):
         if resting[i]:
             continue
         # rho and d rho / d depth by table index arithmetic
-        f = min(max(-X[2, i] * inv_dz, 0.0), i_max)
+        f = min(max(-pos[i, 2] * inv_dz, 0.0), i_max)
         fl = np.floor(f)
         ib = int(fl)
         f -= fl
@@ -611,9 +586,9 @@ def _implicit_substep(  # pragma: no cover
         c = rho * hcda[i] * inv * dt
         opb = 1.0 + drho * gV[i] * inv * dt * dt * inv_dz
         # right-hand side w = r + dt a_z z_hat
-        whx = V[0, i] - U[0, i]
-        why = V[1, i] - U[1, i]
-        wz = V[2, i] + az
+        whx = vel[i, 0] - U[i, 0]
+        why = vel[i, 1] - U[i, 1]
+        wz = vel[i, 2] + az
         h2 = whx * whx + why * why
         z2 = wz * wz
         # start from the lower bound max(s_h, s_z) of |r'|, the exact solutions for a purely
@@ -639,12 +614,20 @@ def _implicit_substep(  # pragma: no cover
             den = c * (a1 * q1 + a2 * q2) + rr + _TINY  # R G'(s) = R + c (h2 q1^3 + z2 q2^3)
             s -= (s - rr) * rr / den
         # r' = (w_h q1, w_z q2); v' = r' + u_w; x' = x + dt v'
-        vx = whx * q1 + U[0, i]
-        vy = why * q1 + U[1, i]
-        vz = wz * q2
-        V[0, i] = vx
-        V[1, i] = vy
-        V[2, i] = vz
-        X[0, i] += dt * vx
-        X[1, i] += dt * vy
-        X[2, i] += dt * vz
+        vel[i, 0] = whx * q1 + U[i, 0]
+        vel[i, 1] = why * q1 + U[i, 1]
+        vel[i, 2] = wz * q2
+        pos[i, 0] += dt * vel[i, 0]
+        pos[i, 1] += dt * vel[i, 1]
+        pos[i, 2] += dt * vel[i, 2]
+        if pos[i, 2] > 0.0:  # the surface is a lid
+            pos[i, 2] = 0.0
+            vel[i, 2] = min(vel[i, 2], 0.0)
+        if pos[i, 2] <= floor_z:  # rest on a flat seabed
+            pos[i, 2] = floor_z
+            vel[i, 0] = 0.0
+            vel[i, 1] = 0.0
+            vel[i, 2] = 0.0
+            resting[i] = True
+            landed += 1
+    return landed
