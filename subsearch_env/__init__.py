@@ -10,9 +10,8 @@ names:
 - :class:`SubSearchEnv`: the Gymnasium single-sonar environment.
 - :class:`SubSearchVectorEnv`: its native batched vector environment.
 - :func:`parallel_env`, :func:`env`: the PettingZoo multi-sonar environment (parallel and
-  AEC), :class:`~subsearch_env.multi.MultiSonarEnv`. Note: the package attribute ``env`` is
-  this AEC factory, not the module ``subsearch_env/env.py`` (import from that module with
-  ``from subsearch_env.env import ...``).
+  AEC), :class:`~subsearch_env.multi.MultiSonarEnv`. (The Gymnasium environment's module
+  is ``subsearch_env.gym_env``, so that ``subsearch_env.env`` is the AEC factory alone.)
 - ``subsearch_env.sb3.SB3VecEnv``: a Stable-Baselines3 ``VecEnv`` (imports torch; not loaded
   here); ``subsearch_env.sb3_multi.ParameterSharingVecEnv``: the K sonars as SB3 sub-envs
   (one shared policy; also not loaded here).
@@ -21,7 +20,7 @@ names:
 import pettingzoo
 from gymnasium.envs.registration import register, registry
 
-from .env import SubSearchEnv
+from .gym_env import SubSearchEnv
 from .multi import ENV_ID as MULTI_ENV_ID
 from .multi import env, parallel_env
 from .scenario import Scenario, list_scenarios, load_scenario
@@ -44,7 +43,7 @@ ENV_ID = "subsearch/SubSearch-v0"
 if ENV_ID not in registry:
     register(
         id=ENV_ID,
-        entry_point="subsearch_env.env:SubSearchEnv",
+        entry_point="subsearch_env.gym_env:SubSearchEnv",
         vector_entry_point="subsearch_env.vector:SubSearchVectorEnv",
         # The benchmark's horizon n; every step lasts at least t_i, so an episode of the
         # default scenario never reaches it before the env truncates itself at the horizon.

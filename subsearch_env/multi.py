@@ -18,7 +18,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from .core import ACTION_MODES, SearchCore
-from .env import build_core
+from .gym_env import build_core
 from .render import render_frame, show_frame
 from .scenario import Scenario
 from .spaces import (

@@ -11,7 +11,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from .core import check_count
-from .env import build_core, info_arrays
+from .gym_env import build_core, info_arrays
 from .render import render_frame
 from .scenario import Scenario
 from .spaces import (

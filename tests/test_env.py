@@ -106,7 +106,7 @@ def test_make_works_in_a_fresh_process_without_prior_import():
 
 def test_registered_spec():
     spec = gym.spec(ENV_ID)
-    assert spec.entry_point == "subsearch_env.env:SubSearchEnv"
+    assert spec.entry_point == "subsearch_env.gym_env:SubSearchEnv"
     assert spec.vector_entry_point == "subsearch_env.vector:SubSearchVectorEnv"
     assert spec.max_episode_steps == subsearch_env.load_scenario("benchmark").horizon_steps
     env = gym.make(ENV_ID)

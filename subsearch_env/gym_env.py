@@ -54,7 +54,7 @@ def info_arrays(core: SearchCore, sonar: int = 0) -> dict[str, np.ndarray]:
 def env_info(core: SearchCore, b: int, sonar: int = 0) -> dict[str, Any]:
     """``info`` of environment ``b`` with Python scalars (the single-environment form)."""
     return {
-        k: (v[b].item() if v.ndim == 1 else v[b].copy())
+        k: (v.item(b) if v.ndim == 1 else v[b].copy())
         for k, v in _info_fields(core, sonar).items()
     }
 
