@@ -41,7 +41,7 @@ def elapsed_fraction(core: SearchCore) -> np.ndarray:
     """(B, 1) float32 fraction of the search window elapsed, clipped to [0, 1]."""
     s = core.scenario
     frac = (core.time_s - s.t0_s) / (s.horizon_s - s.t0_s)
-    return np.clip(frac, 0.0, 1.0).astype(np.float32)[:, None]
+    return np.minimum(np.maximum(frac, 0.0), 1.0).astype(np.float32)[:, None]
 
 
 def check_actions(actions, n_actions: int, shape: tuple[int, ...]) -> np.ndarray:
