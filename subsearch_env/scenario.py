@@ -151,8 +151,9 @@ class Scenario:
     # --- reward weights ------------------------------------------------------------------
     detection_reward: float = 1.0
     """Reward scale for a detection: detection_reward * (1 - elapsed / horizon)."""
-    cost_weight: float = 0.1
-    """Weight of the per-step equipment cost (eq 11's normalised cost per step)."""
+    cost_weight: float = 0.02
+    """Weight of the per-step equipment cost (eq 11's normalised cost per step): with the
+    SK150 (C = 0.173) a 24-step search costs 0.08, against up to 1 for a detection."""
 
     # --- per-episode randomisation -------------------------------------------------------
     randomize: bool = False
