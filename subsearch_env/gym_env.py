@@ -7,12 +7,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .core import ACTION_MODES, SearchCore
+from .core import SearchCore
 from .render import render_frame, show_frame
 from .scenario import Scenario, load_scenario
 from .spaces import (
     action_space,
     check_actions,
+    check_render_mode,
     elapsed_fraction,
     observation_space,
 )
@@ -169,15 +170,9 @@ class SubSearchEnv(gym.Env):
         render_mode: str | None = None,
         **kwargs: Any,
     ) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode={render_mode!r} is not one of {self.metadata['render_modes']}"
-            )
-        if kwargs.get("action_mode", "move") not in ACTION_MODES:
-            raise ValueError(f"action_mode={kwargs['action_mode']!r} is not one of {ACTION_MODES}")
+        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
         self.core = build_core(scenario, 1, 1, dict(kwargs))
         self.scenario = self.core.scenario
-        self.render_mode = render_mode
         self.observation_space = observation_space(self.core)
         self.action_space = action_space(self.core)
         self._seeded = False

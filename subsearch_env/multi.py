@@ -17,13 +17,14 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from .core import ACTION_MODES, SearchCore
+from .core import SearchCore
 from .gym_env import build_core
 from .render import render_frame, show_frame
 from .scenario import Scenario
 from .spaces import (
     action_space,
     check_actions,
+    check_render_mode,
     elapsed_fraction,
     normalised_positions,
     observation_space,
@@ -267,12 +268,7 @@ class MultiSonarEnv(ParallelEnv):
         render_mode: str | None = None,
         **kwargs: Any,
     ) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode={render_mode!r} is not one of {self.metadata['render_modes']}"
-            )
-        if kwargs.get("action_mode", "move") not in ACTION_MODES:
-            raise ValueError(f"action_mode={kwargs['action_mode']!r} is not one of {ACTION_MODES}")
+        check_render_mode(render_mode, self.metadata["render_modes"])
         if not isinstance(target_channels, (bool, np.bool_)):
             raise ValueError(f"target_channels={target_channels!r}: expected true or false")
         self.max_cycles = check_max_cycles(max_cycles)

@@ -41,7 +41,7 @@ from .multi import (
 )
 from .render import render_frame
 from .scenario import Scenario
-from .spaces import action_space, check_actions
+from .spaces import action_space, check_actions, check_render_mode
 from .vector import env_entropy
 
 #: Info keys copied into the SB3 info dicts of the slots whose team's episode ended.
@@ -75,8 +75,7 @@ class ParameterSharingVecEnv(VecEnv):
         render_mode: str | None = None,
         **kwargs: Any,
     ) -> None:
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode={render_mode!r} is not one of [None, 'rgb_array']")
+        check_render_mode(render_mode, self.metadata["render_modes"])
         if not isinstance(target_channels, (bool, np.bool_)):
             raise ValueError(f"target_channels={target_channels!r}: expected true or false")
         self.max_cycles = check_max_cycles(max_cycles)

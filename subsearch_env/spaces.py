@@ -44,6 +44,13 @@ def elapsed_fraction(core: SearchCore) -> np.ndarray:
     return np.minimum(np.maximum(frac, 0.0), 1.0).astype(np.float32)[:, None]
 
 
+def check_render_mode(render_mode: str | None, allowed) -> str | None:
+    """``render_mode`` if it is None or one of ``allowed``; a ValueError naming it otherwise."""
+    if render_mode is not None and render_mode not in allowed:
+        raise ValueError(f"render_mode={render_mode!r} is not one of {list(allowed)}")
+    return render_mode
+
+
 def check_actions(actions, n_actions: int, shape: tuple[int, ...]) -> np.ndarray:
     """Validate a batch of discrete actions; a clear ValueError instead of a wrong index."""
     if not shape and type(actions) is int and 0 <= actions < n_actions:  # the common case

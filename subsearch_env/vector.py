@@ -17,6 +17,7 @@ from .scenario import Scenario
 from .spaces import (
     action_space,
     check_actions,
+    check_render_mode,
     elapsed_fraction,
     normalised_positions,
     observation_space,
@@ -65,10 +66,7 @@ class SubSearchVectorEnv(gym.vector.VectorEnv):
         render_mode: str | None = None,
         **kwargs: Any,
     ) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode={render_mode!r} is not one of {self.metadata['render_modes']}"
-            )
+        check_render_mode(render_mode, self.metadata["render_modes"])
         try:
             self.autoreset_mode = AutoresetMode(autoreset_mode)
         except ValueError:
