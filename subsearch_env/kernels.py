@@ -37,43 +37,45 @@ def poisson_step(  # pragma: no cover
     n_env, n_cells = survival.shape
     ny, nx, n_k = inv_counts.shape
     swept = np.zeros(n_env)
-    pre = np.empty(n_cells)
-    prior = np.empty(n_cells)
+    w = np.empty(n_k)
     for b in range(n_env):
         row = pmf[min(pmf_index[b], pmf.shape[0] - 1)]
         centre = centres[b, min(centre_index[b], centres.shape[1] - 1)]
         cx, cy = centre[0], centre[1]
         inv = inv_counts[cy, cx]
+        # eq 4 per distance k: Poisson(k) / N_k, renormalised over the distances on the grid
         norm = 0.0
         for k in range(n_k):
             if inv[k] > 0.0:
                 norm += row[k]
-        total = 0.0
+        for k in range(n_k):
+            w[k] = row[k] * inv[k] / norm
+        out = belief_out[b]
+        s_b = survival[b]
+        total = 0.0  # unnormalised prior x survival, written straight into the output row
         for iy in range(ny):
             dy = abs(iy - cy)
+            base = iy * nx
             for ix in range(nx):
-                d = dy + abs(ix - cx)
-                c = iy * nx + ix
-                p = row[d] * inv[d] / norm
-                prior[c] = p
-                u = p * survival[b, c]
-                pre[c] = u
+                u = w[dy + abs(ix - cx)] * s_b[base + ix]
+                out[base + ix] = u
                 total += u
-        if total > 0.0:
+        if not total > 0.0:  # every cell with prior mass was searched with q = 1: the prior
+            for iy in range(ny):
+                for ix in range(nx):
+                    out[iy * nx + ix] = w[abs(iy - cy) + abs(ix - cx)]
+            total = 1.0
+        removed = _apply_looks(out, s_b, dest[b], factor[b])  # unnormalised mass removed
+        swept[b] = removed / total
+        left = total - removed
+        if left > 0.0:
+            scale = 1.0 / left
             for c in range(n_cells):
-                pre[c] /= total
-        else:  # every cell with prior mass was searched with q = 1: back to the prior
-            for c in range(n_cells):
-                pre[c] = prior[c]
-        swept[b] = _apply_looks(pre, survival[b], dest[b], factor[b])
-        remaining = 1.0 - swept[b]
-        if remaining > 1e-300:
-            scale = 1.0 / remaining
-            for c in range(n_cells):
-                belief_out[b, c] = pre[c] * scale
-        else:  # the looks covered all the mass
-            for c in range(n_cells):
-                belief_out[b, c] = prior[c]
+                out[c] *= scale
+        else:  # the looks covered all the mass: show the prior
+            for iy in range(ny):
+                for ix in range(nx):
+                    out[iy * nx + ix] = w[abs(iy - cy) + abs(ix - cx)]
     return swept
 
 
