@@ -122,9 +122,10 @@ class SubSearchEnv(gym.Env):
 
     ## Starting State
 
-    At t = t0 (the first search, eq 6) the sonar is in the cell of the last known position;
-    the belief is the prior at t0. Randomised scenarios (``benchmark``) draw the last known
-    position, current, initial velocity and buoyancy case per episode.
+    At t = t0 (the first search, eq 6) the sonar is in the cell of ``sonar_start_m``, or of
+    the last known position when that is unset; the belief is the prior at t0. Randomised
+    scenarios (``benchmark``) draw the last known position, current, initial velocity,
+    buoyancy case and the sonar's start (2-4 km from the last known position) per episode.
 
     ## Episode End
 
