@@ -51,13 +51,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import operator
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
-from .ocean import Current, DensityProfile, Seabed, density_profile, resolved_mass_kg
+from .ocean import Current, DensityProfile, Seabed, density_profile
 from .oceandata import current_from_scenario
 from .scenario import Scenario, load_scenario
 
@@ -201,6 +202,27 @@ _OCEAN_FIELDS = (
 )
 
 
+_TWO_PI = 2.0 * math.pi
+
+_VEHICLE = operator.attrgetter(
+    "initial_position_m",
+    "initial_velocity_ms",
+    "mean_current_ms",
+    "volume_m3",
+    "added_mass_coefficient",
+    "drag_coefficient",
+    "frontal_area_m2",
+    "mass_kg",
+    "mass_excess",
+)
+
+
+def _vehicle(s: Scenario) -> tuple[float, ...]:
+    """The 14 numbers of a scenario the initial state is made of (mass_kg None -> NaN)."""
+    p, v, c, vol, ca, cd, area, m, f = _VEHICLE(s)
+    return (*p, *v, *c, vol, ca, cd, area, math.nan if m is None else m, f)
+
+
 class DriftModel:
     """The shared ocean of a drift simulation and the integrator.
 
@@ -279,41 +301,114 @@ class DriftModel:
                 "(Scenario.sample_episode(rng)), not the randomised template"
             )
         self._check_same_ocean(s)
-        x0, y0, z0 = s.initial_position_m
-        pos = np.empty((n, 3))
-        pos[:] = (x0, y0, z0)
-        vel = np.empty((n, 3))
-        vel[:] = s.initial_velocity_ms
-        speed = rng.uniform(*s.perturbation_speed_ms, size=n)
-        heading = rng.uniform(0.0, 2.0 * math.pi, size=n)
-        pert = np.stack([speed * np.cos(heading), speed * np.sin(heading)], axis=1)
-        cur = np.empty((n, 2))
-        cur[:] = s.mean_current_ms
-        bottom = float(self.seabed.depth_at(np.array([x0]), np.array([y0]))[0])
-        resting = np.full(n, z0 <= -bottom)
-        if resting[0]:
-            pos[:, 2] = -bottom
-            vel[:] = 0.0
+        return self._build_states([s], int(n), [rng])
+
+    def initial_states(
+        self,
+        scenarios: Sequence[Scenario],
+        n: int,
+        rngs: Sequence[np.random.Generator],
+    ) -> DriftState:
+        """:meth:`initial_state` for many episodes at once: block i of n particles is
+        ``initial_state(n, rngs[i], scenario=scenarios[i])`` (the same values and the same
+        draws from ``rngs[i]``, episode after episode), stacked in order.
+
+        The ocean check runs once per batch: every scenario's ocean fields must equal the
+        model's (each is compared at the cost of one tuple comparison).
+        """
+        _check_int("n", n, 1, 10_000_000)
+        scenarios, rngs = list(scenarios), list(rngs)
+        if not scenarios or len(rngs) != len(scenarios):
+            raise ValueError(
+                f"scenarios, rngs: expected one generator per scenario and at least one "
+                f"scenario, got {len(scenarios)} scenarios and {len(rngs)} generators"
+            )
+        ocean = operator.attrgetter(*self._ocean_names())
+        ref = ocean(self.scenario)
+        checked = None
+        for s, rng in zip(scenarios, rngs, strict=True):
+            if type(rng) is not np.random.Generator:
+                _check_rng(rng)
+            if s is checked:
+                continue
+            if not isinstance(s, Scenario):
+                raise ValueError(f"scenarios: {s!r} is not a Scenario")
+            if s.randomize:
+                raise ValueError(
+                    "scenario.randomize=True: pass concrete episodes "
+                    "(Scenario.sample_episode(rng)), not the randomised template"
+                )
+            if ocean(s) != ref:
+                self._check_same_ocean(s)  # raises, naming the field
+            checked = s
+        return self._build_states(scenarios, int(n), rngs)
+
+    def _build_states(
+        self, scenarios: list[Scenario], n: int, rngs: list[np.random.Generator]
+    ) -> DriftState:
+        """The stacked initial states of validated concrete scenarios (n particles each).
+
+        Each generator draws exactly what :meth:`initial_state` always drew: n speeds
+        (``uniform(a, b, size=n)``), then n headings; a heading ``uniform(0, 2 pi)`` is
+        ``lower + range * u`` with lower = 0, which is ``2 pi * u`` to the bit (fused or not),
+        so it is drawn as ``random`` times 2 pi. The perturbation of each episode is computed
+        on its own (n,) arrays, as before, so no value depends on the batch around it.
+        """
+        E = len(scenarios)
+        a, b = self.scenario.perturbation_speed_ms  # every scenario's (same ocean)
+        pert = np.empty((E, n, 2))
+        for i, rng in enumerate(rngs):
+            speed = rng.uniform(a, b, size=n)
+            heading = rng.random(n)
+            heading *= _TWO_PI
+            np.multiply(speed, np.cos(heading), out=pert[i, :, 0])
+            np.multiply(speed, np.sin(heading), out=pert[i, :, 1])
+        # One row per episode: x, y, z, u, v, w, current u, v, V, C_a, C_d, A, m (NaN:
+        # derived), f.
+        rows = np.array([_vehicle(s) for s in scenarios], dtype=np.float64).reshape(E, 14)
+        z0 = rows[:, 2].copy()
+        bottom = np.asarray(
+            self.seabed.depth_at(rows[:, 0].copy(), rows[:, 1].copy()), dtype=np.float64
+        ).reshape(E)
+        rest0 = z0 <= -bottom
+        start = rows[:, 0:3].copy()
+        vel0 = rows[:, 3:6].copy()
+        if rest0.any():  # a start on or below the seabed rests on it
+            start[rest0, 2] = -bottom[rest0]
+            vel0[rest0] = 0.0
+        volume = rows[:, 8]
+        # resolved_mass_kg: mass_kg if set, else (1 + f) rho(z0) V, element by element with
+        # the model's density profile (the episodes' own: their ocean fields are equal).
+        mass = rows[:, 12]
+        derived = np.isnan(mass)
+        if derived.all():
+            mass = (1.0 + rows[:, 13]) * self.density(z0) * volume
+        elif derived.any():
+            mass = mass.copy()
+            mass[derived] = (1.0 + rows[derived, 13]) * self.density(z0[derived]) * volume[derived]
         return DriftState(
-            position=pos,
-            velocity=vel,
-            perturbation=pert,
-            current=cur,
-            mass=np.full(n, resolved_mass_kg(s)),
-            volume=np.full(n, s.volume_m3),
-            added_mass_coefficient=np.full(n, s.added_mass_coefficient),
-            drag_area=np.full(n, 0.5 * s.drag_coefficient * s.frontal_area_m2),
-            resting=resting,
-            time_s=np.zeros(n),
+            position=start.repeat(n, axis=0),
+            velocity=vel0.repeat(n, axis=0),
+            perturbation=pert.reshape(E * n, 2),
+            current=rows[:, 6:8].repeat(n, axis=0),
+            mass=mass.repeat(n),
+            volume=volume.repeat(n),
+            added_mass_coefficient=rows[:, 9].repeat(n),
+            drag_area=(0.5 * rows[:, 10] * rows[:, 11]).repeat(n),
+            resting=rest0.repeat(n),
+            time_s=np.zeros(E * n),
         )
 
-    def _check_same_ocean(self, s: Scenario) -> None:
+    def _ocean_names(self) -> tuple[str, ...]:
         names = _OCEAN_FIELDS
         if self._default_seabed:
             names += ("seabed_depth_m", "bathymetry_file")
         if self._default_current:
             names += ("current_file", "loss_of_contact_time")
-        for name in names:
+        return names
+
+    def _check_same_ocean(self, s: Scenario) -> None:
+        for name in self._ocean_names():
             if getattr(s, name) != getattr(self.scenario, name):
                 raise ValueError(
                     f"scenario.{name}={getattr(s, name)!r} differs from the model's "

@@ -19,31 +19,127 @@ of a stream is the same, whatever was simulated beside it.
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
+from numpy.random import PCG64, Generator, SeedSequence
+from numpy.random.bit_generator import ISpawnableSeedSequence
 
-from .drift import DriftModel, DriftState
+from .drift import DriftModel
 from .scenario import Scenario
+
+EPISODE, BELIEF = range(2)
 
 
 class _LazyStreams:
-    """The generators of one episode, created on first use (each costs ~30 µs)."""
+    """The generators of one episode: ``SeedSequence(entropy, spawn_key=(index, k))`` for
+    k = EPISODE, BELIEF (the two children ``SeedSequence(entropy, spawn_key=(index,))
+    .spawn(2)`` would give), each created on first use unless given."""
 
-    __slots__ = ("_seqs", "_gens")
+    __slots__ = ("_entropy", "_index", "_gens")
 
-    def __init__(self, entropy: int, index: int) -> None:
-        self._seqs = np.random.SeedSequence(entropy, spawn_key=(index,)).spawn(2)
-        self._gens: list[np.random.Generator | None] = [None] * 2
+    def __init__(
+        self, entropy: int, index: int, episode: np.random.Generator | None = None
+    ) -> None:
+        self._entropy = entropy
+        self._index = index
+        self._gens: list[np.random.Generator | None] = [episode, None]
 
     def get(self, i: int) -> np.random.Generator:
         g = self._gens[i]
         if g is None:
-            g = self._gens[i] = np.random.Generator(np.random.PCG64(self._seqs[i]))
+            seq = SeedSequence(self._entropy, spawn_key=(self._index, i))
+            g = self._gens[i] = Generator(PCG64(seq))
         return g
 
 
-EPISODE, BELIEF = range(2)
+# ---------------------------------------------------------------------------------------
+# SeedSequence(entropy, spawn_key=(j, k)) for many j at once
+# ---------------------------------------------------------------------------------------
+# numpy's SeedSequence hashes the run entropy (padded to the pool size when there is a
+# spawn key) into a pool of 4 uint32 words, then mixes each spawn-key word into every pool
+# word, and PCG64 is seeded with generate_state(4, uint64). The pool after the run entropy
+# is SeedSequence(entropy).pool (hashing an absent word is hashing 0), and the hash constant
+# then has been multiplied once per hashmix: 16 + 4 (L - 4)^+ times for L entropy words. So a
+# stream's episodes share that prefix and only the spawn words (j, k) are mixed per episode,
+# in one compiled loop. Every value equals numpy's (tests/test_episodes.py).
+_M32 = np.uint64(0xFFFFFFFF)
+_S16 = np.uint64(16)
+_INIT_A, _MULT_A = 0x43B0D7E5, 0x931E8875
+_INIT_B, _MULT_B = np.uint64(0x8B51F9DD), np.uint64(0x58F38DED)
+_MIX_L, _MIX_R = np.uint64(0xCA01F9DD), np.uint64(0x4973F715)
+_MULT_A64 = np.uint64(_MULT_A)
+
+
+def _run_entropy(entropy: int) -> tuple[int, int, int, int, int]:
+    """The pool words after hashing ``entropy`` and the hash constant that comes next."""
+    pool = SeedSequence(entropy).pool  # validates entropy (a non-negative int) like numpy
+    n_words = max(1, (int(entropy).bit_length() + 31) // 32)
+    n_hashes = 16 + 4 * max(0, n_words - 4)
+    h = (_INIT_A * pow(_MULT_A, n_hashes, 1 << 32)) & 0xFFFFFFFF
+    return int(pool[0]), int(pool[1]), int(pool[2]), int(pool[3]), h
+
+
+@njit(cache=True, nogil=True)
+def _spawned_words(prefix, keys):  # pragma: no cover (compiled)
+    """PCG64 seed words (E, 4) of SeedSequence(entropy_e, spawn_key=keys[e]).
+
+    prefix: (E, 5) uint64, the pool words and next hash constant of each run entropy
+    (:func:`_run_entropy`); keys: (E, W) uint64, the spawn-key words (each < 2**32)."""
+    n = prefix.shape[0]
+    out = np.empty((n, 4), dtype=np.uint64)
+    pool = np.empty(4, dtype=np.uint64)
+    state = np.empty(8, dtype=np.uint64)
+    for e in range(n):
+        for d in range(4):
+            pool[d] = prefix[e, d]
+        h = prefix[e, 4]
+        for w in range(keys.shape[1]):
+            value = keys[e, w]
+            for d in range(4):
+                x = (value ^ h) & _M32  # hashmix(value, h)
+                h = (h * _MULT_A64) & _M32
+                x = (x * h) & _M32
+                x ^= x >> _S16
+                r = ((_MIX_L * pool[d]) - (_MIX_R * x)) & _M32  # mix(pool[d], x)
+                r ^= r >> _S16
+                pool[d] = r
+        hb = _INIT_B
+        for i in range(8):  # generate_state(8 uint32 words)
+            x = (pool[i % 4] ^ hb) & _M32
+            hb = (hb * _MULT_B) & _M32
+            x = (x * hb) & _M32
+            x ^= x >> _S16
+            state[i] = x
+        for i in range(4):  # little-endian pairs -> uint64
+            out[e, i] = state[2 * i] | (state[2 * i + 1] << np.uint64(32))
+    return out
+
+
+class _SpawnedSeed(ISpawnableSeedSequence):
+    """``SeedSequence(entropy, spawn_key=spawn_key)`` whose PCG64 seed (the only state a
+    BitGenerator asks of it) was computed in a batch; anything else is delegated."""
+
+    def __init__(self, entropy: int, spawn_key: tuple[int, ...], words: np.ndarray) -> None:
+        self.entropy = entropy
+        self.spawn_key = spawn_key
+        self._words = words
+        self._seq: SeedSequence | None = None
+
+    def _full(self) -> SeedSequence:
+        if self._seq is None:
+            self._seq = SeedSequence(self.entropy, spawn_key=self.spawn_key)
+        return self._seq
+
+    def generate_state(self, n_words, dtype=np.uint32):
+        if n_words == 4 and (dtype is np.uint64 or np.dtype(dtype) == np.uint64):
+            return self._words.copy()
+        return self._full().generate_state(n_words, dtype)
+
+    def spawn(self, n_children):
+        return self._full().spawn(n_children)
 
 
 @dataclass
@@ -95,11 +191,14 @@ class EpisodeBank:
         self.max_batch = max_batch
         k = np.arange(scenario.horizon_steps + 1)
         self.times_s = np.concatenate([[0.0], scenario.t0_s + scenario.step_s * k])
+        # The drift sub-steps of each sampling interval (what advance() would compute).
+        self._substeps = [drift.substeps(float(gap)) for gap in np.diff(self.times_s)]
         self._stochastic = scenario.diffusivity_m2s > 0 or scenario.perturbation_correlation_s > 0
         self._entropy = [0] * n_streams
         self._next = [0] * n_streams
         self._batch = [1] * n_streams
-        self._pools: list[list[Episode]] = [[] for _ in range(n_streams)]
+        self._pools: list[deque[Episode]] = [deque() for _ in range(n_streams)]
+        self._prefix: dict[int, tuple[int, ...]] = {}  # stream -> (entropy, _run_entropy)
 
     def seed(self, stream: int, entropy: int) -> None:
         """Restart a stream: its next episode is episode 0 of ``entropy``."""
@@ -112,7 +211,7 @@ class EpisodeBank:
         """The next episode of a stream."""
         if not self._pools[stream]:
             self._refill(stream)
-        return self._pools[stream].pop(0)
+        return self._pools[stream].popleft()
 
     def _refill(self, stream: int) -> None:
         """Simulate ahead for ``stream`` and, in the same call, for every stream whose pool
@@ -134,36 +233,60 @@ class EpisodeBank:
         for (s, _, _), ep in zip(requests, self._simulate(requests), strict=True):
             self._pools[s].append(ep)
 
+    def _streams(self, requests: list[tuple[int, int, int]]) -> list[_LazyStreams]:
+        """The streams of the requested episodes, each with its episode generator: that of
+        ``SeedSequence(entropy, spawn_key=(j, EPISODE))``, seeded for the whole batch at
+        once (:func:`_spawned_words`)."""
+        rows = []
+        for s, entropy, j in requests:
+            cached = self._prefix.get(s)
+            if cached is None or cached[0] != entropy:
+                cached = self._prefix[s] = (entropy, *_run_entropy(entropy))
+            rows.append((*cached[1:], j if j < 1 << 32 else 0))
+        table = np.array(rows, dtype=np.uint64)
+        keys = np.full((len(rows), 2), EPISODE, dtype=np.uint64)
+        keys[:, 0] = table[:, 5]
+        words = _spawned_words(np.ascontiguousarray(table[:, :5]), keys)
+        out = []
+        for (_, entropy, j), w in zip(requests, words, strict=True):
+            if j < 1 << 32:
+                seq = _SpawnedSeed(entropy, (j, EPISODE), w)
+            else:  # a two-word spawn key: numpy's own path
+                seq = SeedSequence(entropy, spawn_key=(j, EPISODE))
+            out.append(_LazyStreams(entropy, j, Generator(PCG64(seq))))
+        return out
+
     def _simulate(self, requests: list[tuple[int, int, int]]) -> list[Episode]:
-        scenarios, states, streams, draws = [], [], [], []
-        shape = (self.scenario.horizon_steps, self.n_targets, self.n_sonars)
-        for _, entropy, j in requests:
-            st = _LazyStreams(entropy, j)
-            rng = st.get(EPISODE)
-            ep = self.scenario.sample_episode(rng)
-            # The targets and, last, the forecast particle (no perturbation).
-            pair = self.drift.initial_state(self.n_targets + 1, rng, scenario=ep)
-            pair.perturbation[-1] = 0.0
-            draws.append(rng.random(shape))
-            scenarios.append(ep)
-            states.append(pair)
-            streams.append(st)
-        state = DriftState.concatenate(states)
-        # With stochastic forcing there is exactly one episode per call: its own stream.
-        noise_rng = streams[0].get(EPISODE)
-        xy = np.empty((len(self.times_s), len(state.position), 2))
-        xy[0] = state.position[:, :2]
-        for k, gap in enumerate(np.diff(self.times_s), start=1):
-            self.drift.advance(state, float(gap), noise_rng)  # sub-steps of drift_dt_s
-            xy[k] = state.position[:, :2]
-        per = self.n_targets + 1
-        xy = xy.reshape(len(self.times_s), len(scenarios), per, 2).transpose(1, 2, 0, 3)
+        E, T = len(requests), self.n_targets
+        per = T + 1  # the targets and, last, the forecast particle (no perturbation)
+        streams = self._streams(requests)
+        rngs = [st.get(EPISODE) for st in streams]
+        # Each episode draws from its own generator, in this order: its scenario, its
+        # particles' perturbations, its detection uniforms (then, with stochastic forcing,
+        # the drift noise: one episode per call).
+        sample = self.scenario.sample_episode
+        scenarios = [sample(rng) for rng in rngs]
+        state = self.drift.initial_states(scenarios, per, rngs)
+        state.perturbation[per - 1 :: per] = 0.0
+        shape = (self.scenario.horizon_steps, T, self.n_sonars)
+        draws = [rng.random(shape) for rng in rngs]
+        noise_rng = rngs[0]
+        xy = np.empty((E, per, len(self.times_s), 2))
+        xy[:, :, 0] = state.position[:, :2].reshape(E, per, 2)
+        run = self.drift._run  # what advance() does after its argument checks
+        for k, dts in enumerate(self._substeps, start=1):
+            run(state, dts, noise_rng)
+            xy[:, :, k] = state.position[:, :2].reshape(E, per, 2)
+            if state.resting.all():  # nothing moves or draws any more (drift module doc)
+                xy[:, :, k + 1 :] = xy[:, :, k, None]
+                break
+        # Each episode's trajectories are contiguous views of its block of xy.
         return [
             Episode(
                 scenario=ep,
                 times_s=self.times_s,
-                targets_xy=np.ascontiguousarray(xy[i, : self.n_targets]),
-                forecast_xy=np.ascontiguousarray(xy[i, self.n_targets]),
+                targets_xy=xy[i, :T],
+                forecast_xy=xy[i, T],
                 detect_draws=draws[i],
                 streams=streams[i],
             )

@@ -205,16 +205,23 @@ class Scenario:
         """The concrete scenario of one episode; identity when ``randomize`` is false."""
         if not self.randomize:
             return self
-        r = self.random_position_radius_m * math.sqrt(rng.uniform())
-        a = rng.uniform(0.0, 2.0 * math.pi)
+        # Nine draws, one double each, in this order. numpy's uniform(lo, hi) is
+        # lo + (hi - lo) * u; for lo == 0 that is hi * u to the bit (with or without a fused
+        # multiply-add), so those draws take the cheaper random() and the same values.
+        random = rng.random
+        two_pi = 2.0 * math.pi
+        (cs_lo, cs_hi), (vs_lo, vs_hi) = self.random_current_speed_ms, self.random_initial_speed_ms
+        (f_lo, f_hi), (ds_lo, ds_hi) = self.random_mass_excess, self.random_sonar_distance_m
+        r = self.random_position_radius_m * math.sqrt(random())
+        a = two_pi * random()
         x0, y0, z0 = self.initial_position_m
-        cs = rng.uniform(*self.random_current_speed_ms)
-        ch = rng.uniform(0.0, 2.0 * math.pi)
-        vs = rng.uniform(*self.random_initial_speed_ms)
-        vh = rng.uniform(0.0, 2.0 * math.pi)
-        f = rng.uniform(*self.random_mass_excess)
-        ds = rng.uniform(*self.random_sonar_distance_m)
-        dh = rng.uniform(0.0, 2.0 * math.pi)
+        cs = cs_hi * random() if cs_lo == 0.0 else rng.uniform(cs_lo, cs_hi)
+        ch = two_pi * random()
+        vs = vs_hi * random() if vs_lo == 0.0 else rng.uniform(vs_lo, vs_hi)
+        vh = two_pi * random()
+        f = f_hi * random() if f_lo == 0.0 else rng.uniform(f_lo, f_hi)
+        ds = ds_hi * random() if ds_lo == 0.0 else rng.uniform(ds_lo, ds_hi)
+        dh = two_pi * random()
         x, y = x0 + r * math.cos(a), y0 + r * math.sin(a)
         width, height = self.extent_m
         _in_range("initial_position_m[0] (sampled)", x, 0.0, width)
