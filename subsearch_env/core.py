@@ -126,6 +126,8 @@ class SearchCore:
         self._step_durations = np.full(B, s.step_s)
         self._step_durations.flags.writeable = False
         self._rows = np.arange(B)
+        self._no_look = np.zeros((B, K), dtype=np.int64)  # a reset's belief: no look yet
+        self._no_look_factor = np.ones((B, K))
         if self.particle:
             self.n_particles = P = s.n_particles
             self._noisy = s.diffusivity_m2s > 0 or s.perturbation_correlation_s > 0
@@ -197,17 +199,18 @@ class SearchCore:
         """Start the next episode of each environment in ``envs``."""
         s = self.scenario
         envs = np.atleast_1d(np.asarray(envs, dtype=np.int64))
-        for b in envs:
-            ep = self.bank.next(int(b))
+        eps = [self.bank.next(int(b)) for b in envs]
+        starts = np.empty((len(envs), 2))
+        for i, (b, ep) in enumerate(zip(envs, eps, strict=True)):
             self.episodes[b] = ep
             self._targets_xy[b] = ep.targets_xy
             self._draws[b, 1:] = ep.detect_draws
-            start = ep.scenario.sonar_start_m or ep.scenario.initial_position_m[:2]
-            self.sonar_cell[b] = self.grid.label_of(*self.grid.nearest_cell(*start))
+            starts[i] = ep.scenario.sonar_start_m or ep.scenario.initial_position_m[:2]
             if self.particle:
                 self._reset_particles(int(b), ep)
             else:
                 self._forecast[b] = ep.forecast_xy
+        self.sonar_cell[envs] = self.grid.label_of(*self.grid.nearest_cell(*starts.T))[:, None]
         self.time_s[envs] = s.t0_s
         self.steps[envs] = 0
         self.found[envs] = False
@@ -220,8 +223,7 @@ class SearchCore:
         if self.fixed_time and not self.particle:
             self._precompute(envs)
         self.target_cell[envs] = self.grid.label(*self._targets_xy[envs, :, 1].T).T  # at t0
-        no_look = np.zeros((self.n_envs, self.n_sonars), dtype=np.int64)
-        self._update_belief(no_look, np.ones((self.n_envs, self.n_sonars)), envs)
+        self._update_belief(self._no_look, self._no_look_factor, envs)
 
     def _reset_particles(self, b: int, ep: Episode) -> None:
         """A fresh cloud of P particles per target, drifted from t = 0 to t0."""
