@@ -492,23 +492,20 @@ class DriftModel:
             if n_active == 0:  # everything rests on the seabed
                 st.time_s += dt
                 continue
-            if ou:
+            if ou:  # p <- p e + sigma sqrt(1 - e^2) N(0, 1), every particle
                 e = math.exp(-dt / tau)
                 rng.standard_normal(out=noise)
-                noise *= self.perturbation_std_ms * math.sqrt(-math.expm1(-2.0 * dt / tau))
-                pert *= e
-                pert += noise.T
+                sd = self.perturbation_std_ms * math.sqrt(-math.expm1(-2.0 * dt / tau))
+                _decay_add_noise(pert, e, noise, sd, None)
             if ou or field is not None:
                 np.add(cur, pert, out=U)
                 if field is not None:
                     U += field.velocity(pos, st.time_s + dt)
             landed = _implicit_substep(pos, vel, U, resting, m, gV, gm, caV, st.drag_area, tab,
                                        dtab, inv_dz, i_max, dt, kernel_floor)
-            if big_k > 0.0:
+            if big_k > 0.0:  # x <- x + sqrt(2 K dt) N(0, 1), particles not resting
                 rng.standard_normal(out=noise)
-                noise *= math.sqrt(2.0 * big_k * dt)
-                noise[:, resting] = 0.0
-                pos[:, :2] += noise.T
+                _decay_add_noise(pos, 1.0, noise, math.sqrt(2.0 * big_k * dt), resting)
             st.time_s += dt
             if not flat:  # rest where the bathymetry is reached
                 floor_z = -self.seabed.depth_at(pos[:, 0], pos[:, 1])
@@ -726,3 +723,14 @@ def _implicit_substep(  # pragma: no cover
             resting[i] = True
             landed += 1
     return landed
+
+
+@njit(cache=True, nogil=True)
+def _decay_add_noise(a, decay, noise, scale, skip):  # pragma: no cover
+    """a[i, c] <- a[i, c] * decay + scale * noise[c, i] for c = 0, 1 (x and y), for every
+    particle i, or only those with ``skip[i]`` false when ``skip`` is given."""
+    for i in range(a.shape[0]):
+        if skip is not None and skip[i]:
+            continue
+        a[i, 0] = a[i, 0] * decay + scale * noise[0, i]
+        a[i, 1] = a[i, 1] * decay + scale * noise[1, i]
