@@ -99,6 +99,15 @@ def _normalise_rows(a: np.ndarray, empty: str, what: str) -> np.ndarray:
     return a
 
 
+def _check_batch_size(batch_size: Any) -> None:
+    if batch_size is not None and (
+        isinstance(batch_size, bool)
+        or not isinstance(batch_size, (int, np.integer))
+        or batch_size < 1
+    ):
+        raise ValueError(f"batch_size={batch_size!r} is outside the allowed range [1, inf)")
+
+
 def _check_q(q: Any) -> np.ndarray:
     qa = np.asarray(q, dtype=np.float64)
     if qa.size and not (np.isfinite(qa).all() and qa.min() >= 0.0 and qa.max() <= 1.0):
@@ -437,12 +446,7 @@ class PoissonBelief:
         empty: str = "uniform",
     ) -> None:
         poisson_lambda(t0_s, t0_s, mp)  # validates t0_s and mp (and lambda(t0) > 0)
-        if batch_size is not None and (
-            isinstance(batch_size, bool)
-            or not isinstance(batch_size, (int, np.integer))
-            or batch_size < 1
-        ):
-            raise ValueError(f"batch_size={batch_size!r} is outside the allowed range [1, inf)")
+        _check_batch_size(batch_size)
         _check_empty(empty)
         self.grid = grid
         self.t0_s = float(t0_s)
@@ -579,8 +583,10 @@ def systematic_resample(weights: np.ndarray, rng: np.random.Generator) -> np.nda
     batch, n = w2.shape
     # e_i = ceil(N c_i - u): the number of pointers (u + j) / N below c_i; pointer j lands
     # on particle #{i : e_i <= j}.
-    c = np.cumsum(w2, axis=1)
-    c *= n / tot
+    # Scaled by the row maximum first, so that tiny (even subnormal) weights cannot
+    # overflow n / total.
+    c = np.cumsum(w2 / w2.max(axis=1, keepdims=True), axis=1)
+    c *= n / c[:, -1:]
     c[:, -1] = n
     np.minimum(c, n, out=c)  # rounding must not push a pointer count past N
     c -= rng.random(batch)[:, None]
@@ -691,12 +697,7 @@ class ParticleBelief:
             raise ValueError(
                 f"resample_threshold={resample_threshold!r} is outside the allowed range [0, 1]"
             )
-        if batch_size is not None and (
-            isinstance(batch_size, bool)
-            or not isinstance(batch_size, (int, np.integer))
-            or batch_size < 1
-        ):
-            raise ValueError(f"batch_size={batch_size!r} is outside the allowed range [1, inf)")
+        _check_batch_size(batch_size)
         _check_empty(empty)
         self._grid = grid
         self.motion = motion

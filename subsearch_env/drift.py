@@ -290,18 +290,9 @@ class DriftModel:
         equal the model's. Draws n uniform speeds then n uniform headings from ``rng``.
         A start on or below the seabed starts resting on it.
         """
-        _check_int("n", n, 1, 10_000_000)
-        _check_rng(rng)
-        s = self.scenario if scenario is None else scenario
-        if not isinstance(s, Scenario):
-            raise ValueError(f"scenario={s!r}: expected a Scenario or None")
-        if s.randomize:
-            raise ValueError(
-                "scenario.randomize=True: pass a concrete episode "
-                "(Scenario.sample_episode(rng)), not the randomised template"
-            )
-        self._check_same_ocean(s)
-        return self._build_states([s], int(n), [rng])
+        if scenario is not None and not isinstance(scenario, Scenario):
+            raise ValueError(f"scenario={scenario!r}: expected a Scenario or None")
+        return self.initial_states([self.scenario if scenario is None else scenario], n, [rng])
 
     def initial_states(
         self,
