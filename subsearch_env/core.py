@@ -126,6 +126,9 @@ class SearchCore:
         self._step_durations = np.full(B, s.step_s)
         self._step_durations.flags.writeable = False
         self._rows = np.arange(B)
+        self._expected = reward_mode == "expected"
+        self.elapsed = np.zeros((B, 1), dtype=np.float32)  # observed fraction of the window
+        self.n_found = np.zeros(B, dtype=np.int64)
         self._no_look = np.zeros((B, K), dtype=np.int64)  # a reset's belief: no look yet
         self._no_look_factor = np.ones((B, K))
         if self.particle:
@@ -214,6 +217,8 @@ class SearchCore:
         self.time_s[envs] = s.t0_s
         self.steps[envs] = 0
         self.found[envs] = False
+        self.n_found[envs] = 0
+        self.elapsed[envs] = 0.0
         self.cost[envs] = 0.0
         self.prob_success[envs] = 0.0
         self.off_grid[envs] = False
@@ -249,25 +254,26 @@ class SearchCore:
         self._centre_seq[envs] = np.stack([cx, cy], axis=-1)
 
     # ------------------------------------------------------------------ helpers
-    def _interp_envs(self, xy: np.ndarray, envs: np.ndarray) -> np.ndarray:
-        """Trajectories (E, ..., n_times, 2) of ``envs`` at each one's current time, linear
+    def _interp_envs(self, xy: np.ndarray, envs: np.ndarray, times: np.ndarray) -> np.ndarray:
+        """Trajectories (E, ..., n_times, 2) of ``envs`` at their ``times`` (B,), linear
         between the samples (the eq-6 boundaries; only ``cell`` mode with travel needs
         times in between)."""
-        t = np.clip(self.time_s[envs], 0.0, self._times[-1])
+        t = np.clip(times[envs], 0.0, self._times[-1])
         i0 = np.clip(np.searchsorted(self._times, t, side="right") - 1, 0, len(self._times) - 2)
         t0, t1 = self._times[i0], self._times[i0 + 1]
         w = ((t - t0) / (t1 - t0)).reshape((-1,) + (1,) * (xy.ndim - 2))
         rows = np.arange(len(envs))
         return xy[rows, ..., i0, :] * (1.0 - w) + xy[rows, ..., i0 + 1, :] * w
 
-    def _poisson_inputs(self) -> tuple[np.ndarray, ...]:
-        """Where the Poisson kernel finds each env's pmf row and prior centre at its time."""
-        if self.fixed_time:  # looked up by step number inside the kernel
+    def _poisson_inputs(self, times: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Where the Poisson kernel finds each env's pmf row and prior centre at ``times``
+        (B,): by step number in ``steps`` when every step lasts t_i."""
+        if self.fixed_time:  # looked up inside the kernel, after the step count advanced
             return self._pmf_seq, self.steps, self._centre_seq, self.steps
         s = self.scenario
-        c = self._interp_envs(self._forecast, self._rows)
+        c = self._interp_envs(self._forecast, self._rows, times)
         cx, cy = self.grid.nearest_cell(c[:, 0], c[:, 1])
-        lam = poisson_lambda(np.maximum(self.time_s, s.t0_s), s.t0_s, s.poisson_mp)
+        lam = poisson_lambda(np.maximum(times, s.t0_s), s.t0_s, s.poisson_mp)
         pmf = np.broadcast_to(_pmf_rows(lam, self._n_k - 1), (self.n_envs, self._n_k))
         centres = np.stack([cx, cy], axis=1)[:, None, :]
         return np.ascontiguousarray(pmf), self._rows, centres, np.zeros_like(self._rows)
@@ -312,7 +318,7 @@ class SearchCore:
                 self.pf.maybe_resample([ep.belief_rng for ep in self.episodes for _ in range(T)])
             swept = swept.reshape(-1, T)
         else:
-            pmf, pmf_index, centres, centre_index = self._poisson_inputs()
+            pmf, pmf_index, centres, centre_index = self._poisson_inputs(self.time_s)
             post = self._post if envs is None else np.empty((len(envs), self.n_cells))
             survival = self.survival if envs is None else self.survival[envs]
             swept = kernels.poisson_step(
@@ -354,8 +360,19 @@ class SearchCore:
             iy1, ix1 = np.divmod(dest, self.nx)
             transit = np.hypot(ix1 - ix0, iy1 - iy0) * s.cell_size_m / self.speed_ms
             duration = s.step_s + transit.max(axis=1)
-        if self.particle:
-            self._drift_particles(duration)
+        if not self.particle:  # one compiled call: detection, Bayes, rewards
+            if self._combined is not None:
+                raise AssertionError("Poisson targets share one belief")  # pragma: no cover
+            pmf, pmf_index, centres, centre_index = self._poisson_inputs(self.time_s + duration)
+            return kernels.poisson_search_step(
+                dest, duration, self.time_s, self.steps, self.sonar_cell, self.track,
+                self._targets_xy, self._times, self.target_cell, self.found, self.q,
+                self._draws, s.cell_size_m, self.nx, self.ny, s.horizon_s, pmf, pmf_index,
+                centres, centre_index, self._inv_counts, self.survival, self._post, s.t0_s,
+                s.detection_reward, self.cost_per_step, s.step_s, self._expected, self.cost,
+                self.prob_success, self.elapsed, self.n_found,
+            )
+        self._drift_particles(duration)
         alive = ~self.found
         factor, detected = kernels.advance_and_detect(
             dest, duration, self.time_s, self.steps, self.sonar_cell, self.track,
@@ -366,8 +383,8 @@ class SearchCore:
         swept = self._update_belief(dest, factor)
         rewards, terminated, truncated = kernels.settle_step(
             swept, alive, detected, duration, self.time_s, s.t0_s, s.horizon_s,
-            s.detection_reward, self.cost_per_step, s.step_s, self.reward_mode == "expected",
-            self.found, self.cost, self.prob_success,
+            s.detection_reward, self.cost_per_step, s.step_s, self._expected,
+            self.found, self.cost, self.prob_success, self.elapsed, self.n_found,
         )
         return rewards, terminated, truncated, detected
 

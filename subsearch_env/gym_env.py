@@ -30,7 +30,7 @@ def build_core(scenario, n_envs: int, n_sonars: int, kwargs: dict[str, Any]) -> 
 def _info_fields(core: SearchCore, sonar: int) -> dict[str, np.ndarray]:
     """The documented ``info`` keys as (B, ...) arrays, some of them views of the state."""
     cells = core.target_cell
-    n_found = core.found.sum(axis=1)
+    n_found = core.n_found
     info = {
         "elapsed_s": core.time_s,
         "step": core.steps,

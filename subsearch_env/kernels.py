@@ -240,7 +240,7 @@ def advance_and_detect(  # pragma: no cover
 @njit(cache=True, nogil=True)
 def settle_step(  # pragma: no cover
     swept, alive, detected, duration, clock, t0, horizon_s, detection_reward, cost_per_step,
-    step_s, expected, found, cost, prob_success,
+    step_s, expected, found, cost, prob_success, elapsed, n_found,
 ):
     """Rewards, costs, success probability and episode ends of one step.
 
@@ -249,6 +249,8 @@ def settle_step(  # pragma: no cover
     the step. Each target found pays
     ``detection_reward * (1 - (t - t0) / (horizon - t0))`` to every sonar (``expected``:
     its detection probability instead); each sonar pays ``cost_per_step * duration / step_s``.
+    Also writes ``elapsed`` (B, 1) float32, the observed fraction of the search window, and
+    ``n_found`` (B,), the targets found so far.
 
     Returns rewards (B, K), terminated (B,), truncated (B,).
     """
@@ -259,15 +261,20 @@ def settle_step(  # pragma: no cover
     truncated = np.empty(n_env, dtype=np.bool_)
     for b in range(n_env):
         t = clock[b]
-        value = detection_reward * (1.0 - min((t - t0) / (horizon_s - t0), 1.0))
+        frac = min(max((t - t0) / (horizon_s - t0), 0.0), 1.0)
+        elapsed[b, 0] = frac
+        value = detection_reward * (1.0 - frac)
         p_any = 0.0
         events = 0.0
         all_found = True
+        count = 0
         for j in range(n_tgt):
             p = swept[b, min(j, swept.shape[1] - 1)] if alive[b, j] else 0.0
             p_any += p
             events += p if expected else (1.0 if detected[b, j] else 0.0)
             all_found = all_found and found[b, j]
+            count += 1 if found[b, j] else 0
+        n_found[b] = count
         prob_success[b] = 1.0 - (1.0 - prob_success[b]) * (1.0 - min(p_any, 1.0))
         scale = duration[b] / step_s
         for k in range(n_son):
@@ -277,3 +284,29 @@ def settle_step(  # pragma: no cover
         terminated[b] = all_found
         truncated[b] = (not all_found) and not (t < horizon_s - 1e-6)
     return rewards, terminated, truncated
+
+
+@njit(cache=True, nogil=True)
+def poisson_search_step(  # pragma: no cover
+    dest, duration, clock, steps, sonar_cell, track, targets_xy, times, target_cell, found, q,
+    draws, cell_size, nx, ny, horizon_s, pmf, pmf_index, centres, centre_index, inv_counts,
+    survival, belief_out, t0, detection_reward, cost_per_step, step_s, expected, cost,
+    prob_success, elapsed, n_found,
+):
+    """One step with the Poisson belief: :func:`advance_and_detect`, :func:`poisson_step`
+    and :func:`settle_step` in one call. Returns rewards, terminated, truncated, detected."""
+    alive = ~found
+    factor, detected = advance_and_detect(
+        dest, duration, clock, steps, sonar_cell, track, targets_xy, times, target_cell,
+        found, q, draws, cell_size, nx, ny, horizon_s,
+    )
+    # (pmf_index and centre_index may be ``steps`` itself: they are read after the advance)
+    swept = poisson_step(
+        pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out
+    )
+    rewards, terminated, truncated = settle_step(
+        swept.reshape(-1, 1), alive, detected, duration, clock, t0, horizon_s,
+        detection_reward, cost_per_step, step_s, expected, found, cost, prob_success,
+        elapsed, n_found,
+    )
+    return rewards, terminated, truncated, detected

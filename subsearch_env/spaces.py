@@ -38,10 +38,9 @@ def normalised_positions(core: SearchCore) -> np.ndarray:
 
 
 def elapsed_fraction(core: SearchCore) -> np.ndarray:
-    """(B, 1) float32 fraction of the search window elapsed, clipped to [0, 1]."""
-    s = core.scenario
-    frac = (core.time_s - s.t0_s) / (s.horizon_s - s.t0_s)
-    return np.minimum(np.maximum(frac, 0.0), 1.0).astype(np.float32)[:, None]
+    """(B, 1) float32 fraction of the search window elapsed, (t - t0) / (horizon - t0)
+    clipped to [0, 1] (kept by the core's step kernel)."""
+    return core.elapsed.copy()
 
 
 def check_render_mode(render_mode: str | None, allowed) -> str | None:
