@@ -231,7 +231,8 @@ class SearchCore:
         self._update_belief(self._no_look, self._no_look_factor, envs)
 
     def _reset_particles(self, b: int, ep: Episode) -> None:
-        """A fresh cloud of P particles per target, drifted from t = 0 to t0."""
+        """A fresh cloud of P particles per target, drifted from t = 0 to t0 (at the
+        scenario's drift_dt_s: the sinking transient happens here)."""
         cloud = self.drift.initial_state(self._ppe, ep.belief_rng, scenario=ep.scenario)
         self.drift.advance(cloud, self.scenario.t0_s, ep.belief_rng)
         if self.pf is None:
@@ -242,8 +243,7 @@ class SearchCore:
                 batch_size=self.n_envs * self.n_targets,
                 resample_threshold=self.scenario.resample_threshold,
             )
-        rows = slice(b * self._ppe, (b + 1) * self._ppe)
-        self.pf.state.put(np.arange(rows.start, rows.stop), cloud)
+        self.pf.state.put(slice(b * self._ppe, (b + 1) * self._ppe), cloud)
         self.pf.positions_changed()
         self.pf._w[self._pf_rows[b]] = 1.0 / self.n_particles
 

@@ -466,6 +466,9 @@ class DriftModel:
         pos, vel, pert = st.position, st.velocity, st.perturbation  # updated in place
         resting = st.resting
         n_active = n - int(np.count_nonzero(resting))
+        if n_active == 0:  # everything rests on the seabed: nothing moves or draws
+            st.time_s += math.fsum(dts)
+            return
         m = st.mass
         gV = GRAVITY_MS2 * st.volume
         gm = GRAVITY_MS2 * m
