@@ -228,7 +228,7 @@ class SearchCore:
         if self.fixed_time and not self.particle:
             self._precompute(envs)
         self.target_cell[envs] = self.grid.label(*self._targets_xy[envs, :, 1].T).T  # at t0
-        self._update_belief(self._no_look, self._no_look_factor, envs)
+        self._reset_belief(envs)
 
     def _reset_particles(self, b: int, ep: Episode) -> None:
         """A fresh cloud of P particles per target, drifted from t = 0 to t0 (at the
@@ -293,45 +293,43 @@ class SearchCore:
                                                              self.n_cells))
         return self._post.reshape(self.n_envs, self.n_targets, self.n_cells)
 
-    def _update_belief(self, dest: np.ndarray, factor: np.ndarray, envs=None) -> np.ndarray:
-        """Predict each target's belief to the current time, apply the looks (cells ``dest``,
-        factors 1 - q) and store the posteriors, for every env or only ``envs`` (a reset).
-
-        Returns the probability that the looks detect each target under the predicted
-        belief: (E, T), or (E, 1) in Poisson mode (all targets alike)."""
-        T, P = self.n_targets, getattr(self, "n_particles", 0)
-        rows = slice(None) if envs is None else envs
+    def _reset_belief(self, envs: np.ndarray) -> None:
+        """The first belief of the new episodes of ``envs``: the prior at t0 (Poisson) or
+        the fresh clouds' histograms (particles), before any look."""
+        T, C = self.n_targets, self.n_cells
+        no_look, ones = self._no_look[envs], self._no_look_factor[envs]
         if self.particle:
-            frows = rows if envs is None else (envs[:, None] * T + np.arange(T)).ravel()
-            if envs is None:
-                pos, w, post = self.pf.state.position, self.pf._w, self._post
-            else:
-                pos = self.pf.state.position[(frows[:, None] * P + np.arange(P)).ravel()]
-                w, post = self.pf._w[frows], np.empty((len(frows), self.n_cells))
-            swept, ess = kernels.particle_step(
-                pos[:, 0], pos[:, 1], w, T, dest[rows], factor[rows],
-                self.scenario.cell_size_m, self.nx, self.ny, post,
-            )
-            if envs is not None:
-                self.pf._w[frows], self._post[frows] = w, post
-            elif (ess < self.scenario.resample_threshold * P).any():
-                self.pf.maybe_resample([ep.belief_rng for ep in self.episodes for _ in range(T)])
-            swept = swept.reshape(-1, T)
+            P = self.n_particles
+            frows = (envs[:, None] * T + np.arange(T)).ravel()
+            pos = self.pf.state.position[(frows[:, None] * P + np.arange(P)).ravel()]
+            w, post = self.pf._w[frows], np.empty((len(frows), C))
+            kernels.particle_step(pos[:, 0], pos[:, 1], w, T, no_look, ones,
+                                  self.scenario.cell_size_m, self.nx, self.ny, post)
+            self.pf._w[frows], self._post[frows] = w, post
         else:
             pmf, pmf_index, centres, centre_index = self._poisson_inputs(self.time_s)
-            post = self._post if envs is None else np.empty((len(envs), self.n_cells))
-            survival = self.survival if envs is None else self.survival[envs]
-            swept = kernels.poisson_step(
-                pmf, pmf_index[rows], centres[rows], centre_index[rows], self._inv_counts,
-                survival, dest[rows], factor[rows], post,
-            )[:, None]
-            if envs is not None:
-                self._post[envs], self.survival[envs] = post, survival
+            post, survival = np.empty((len(envs), C)), self.survival[envs]
+            kernels.poisson_step(pmf, pmf_index[envs], centres[envs], centre_index[envs],
+                                 self._inv_counts, survival, no_look, ones, post)
+            self._post[envs] = post
         if self._combined is not None:
-            alive = ~self.found
-            n = np.maximum(alive.sum(axis=1, keepdims=True), 1)
-            self._combined[:] = (self.target_belief * alive[..., None]).sum(axis=1) / n
-        return swept
+            self._combine()
+
+    def _combine(self) -> None:
+        """The observed belief with several particle-filtered targets: their mean over the
+        undetected ones."""
+        alive = ~self.found
+        n = np.maximum(alive.sum(axis=1, keepdims=True), 1)
+        self._combined[:] = (self.target_belief * alive[..., None]).sum(axis=1) / n
+
+    def _after_particle_update(self, ess: np.ndarray) -> None:
+        """Resample the filters whose ESS fell low (each env from its own stream); refresh
+        the combined belief."""
+        T = self.n_targets
+        if (ess < self.scenario.resample_threshold * self.n_particles).any():
+            self.pf.maybe_resample([ep.belief_rng for ep in self.episodes for _ in range(T)])
+        if self._combined is not None:
+            self._combine()
 
     # ------------------------------------------------------------------ step
     def action_masks(self, k: int = 0) -> np.ndarray:
@@ -373,19 +371,15 @@ class SearchCore:
                 self.prob_success, self.elapsed, self.n_found,
             )
         self._drift_particles(duration)
-        alive = ~self.found
-        factor, detected = kernels.advance_and_detect(
+        pos = self.pf.state.position
+        rewards, terminated, truncated, detected, ess = kernels.particle_search_step(
             dest, duration, self.time_s, self.steps, self.sonar_cell, self.track,
             self._targets_xy, self._times, self.target_cell, self.found, self.q, self._draws,
-            s.cell_size_m, self.nx, self.ny, s.horizon_s,
+            s.cell_size_m, self.nx, self.ny, s.horizon_s, pos[:, 0], pos[:, 1], self.pf._w,
+            self._post, s.t0_s, s.detection_reward, self.cost_per_step, s.step_s,
+            self._expected, self.cost, self.prob_success, self.elapsed, self.n_found,
         )
-        # The belief: predicted to t', then Bayes with every look of the team.
-        swept = self._update_belief(dest, factor)
-        rewards, terminated, truncated = kernels.settle_step(
-            swept, alive, detected, duration, self.time_s, s.t0_s, s.horizon_s,
-            s.detection_reward, self.cost_per_step, s.step_s, self._expected,
-            self.found, self.cost, self.prob_success, self.elapsed, self.n_found,
-        )
+        self._after_particle_update(ess)
         return rewards, terminated, truncated, detected
 
     # ------------------------------------------------------------------ particle filter

@@ -310,3 +310,28 @@ def poisson_search_step(  # pragma: no cover
         elapsed, n_found,
     )
     return rewards, terminated, truncated, detected
+
+
+@njit(cache=True, nogil=True)
+def particle_search_step(  # pragma: no cover
+    dest, duration, clock, steps, sonar_cell, track, targets_xy, times, target_cell, found, q,
+    draws, cell_size, nx, ny, horizon_s, px, py, weights, belief_out, t0, detection_reward,
+    cost_per_step, step_s, expected, cost, prob_success, elapsed, n_found,
+):
+    """One step with the particle belief (the clouds already drifted to the new time):
+    :func:`advance_and_detect`, :func:`particle_step` and :func:`settle_step` in one call.
+    Returns rewards, terminated, truncated, detected and each filter's ESS."""
+    alive = ~found
+    factor, detected = advance_and_detect(
+        dest, duration, clock, steps, sonar_cell, track, targets_xy, times, target_cell,
+        found, q, draws, cell_size, nx, ny, horizon_s,
+    )
+    n_tgt = found.shape[1]
+    swept, ess = particle_step(px, py, weights, n_tgt, dest, factor, cell_size, nx, ny,
+                               belief_out)
+    rewards, terminated, truncated = settle_step(
+        swept.reshape(-1, n_tgt), alive, detected, duration, clock, t0, horizon_s,
+        detection_reward, cost_per_step, step_s, expected, found, cost, prob_success,
+        elapsed, n_found,
+    )
+    return rewards, terminated, truncated, detected, ess
