@@ -359,8 +359,6 @@ class SearchCore:
             transit = np.hypot(ix1 - ix0, iy1 - iy0) * s.cell_size_m / self.speed_ms
             duration = s.step_s + transit.max(axis=1)
         if not self.particle:  # one compiled call: detection, Bayes, rewards
-            if self._combined is not None:
-                raise AssertionError("Poisson targets share one belief")  # pragma: no cover
             pmf, pmf_index, centres, centre_index = self._poisson_inputs(self.time_s + duration)
             return kernels.poisson_search_step(
                 dest, duration, self.time_s, self.steps, self.sonar_cell, self.track,
