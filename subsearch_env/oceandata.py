@@ -657,6 +657,18 @@ def _file_key(path: str) -> tuple[str, int, int]:
     return str(path), st.st_mtime_ns, st.st_size
 
 
+def _scenario_file_key(scenario: Scenario, field: str) -> tuple[str, int, int]:
+    """Cache key (path, mtime, size) of the scenario's data file ``field``; a clear
+    ValueError when the field is unset or the file cannot be read."""
+    path = getattr(scenario, field)
+    if path is None:
+        raise ValueError(f"{field}=None: the scenario has no {field.replace('_', ' ')}")
+    try:
+        return _file_key(path)
+    except OSError as exc:
+        raise ValueError(f"{field}={path!r}: cannot read the file: {exc}") from None
+
+
 # ---------------------------------------------------------------------------------------
 # currents
 # ---------------------------------------------------------------------------------------
@@ -791,11 +803,7 @@ def current_from_scenario(scenario: Scenario) -> GriddedCurrent | None:
     to cover its grid, start depth and time span; None without ``current_file``."""
     if scenario.current_file is None:
         return None
-    path = scenario.current_file
-    try:
-        key = _file_key(path)
-    except OSError as exc:
-        raise ValueError(f"current_file={path!r}: cannot read the file: {exc}") from None
+    key = _scenario_file_key(scenario, "current_file")
     cur = _cached_current(key, scenario.latitude_deg, scenario.longitude_deg,
                           scenario.loss_of_contact_time)
     cur.check_covers(scenario)
@@ -852,13 +860,8 @@ def _cached_bathymetry(key, lat0: float, lon0: float) -> BathymetrySeabed:
 
 def bathymetry_from_scenario(scenario: Scenario) -> BathymetrySeabed:
     """The scenario's ``bathymetry_file`` as a seabed (cached), checked to cover the grid."""
-    path = scenario.bathymetry_file
-    if path is None:
-        raise ValueError("bathymetry_file=None: the scenario has no bathymetry file")
-    try:
-        key = _file_key(path)
-    except OSError as exc:
-        raise ValueError(f"bathymetry_file={path!r}: cannot read the file: {exc}") from None
+    key = _scenario_file_key(scenario, "bathymetry_file")
+    path = key[0]
     bed = _cached_bathymetry(key, scenario.latitude_deg, scenario.longitude_deg)
     width, height = scenario.extent_m
     for name, c, hi in (("east", bed.x_m, width), ("north", bed.y_m, height)):
@@ -979,13 +982,7 @@ def _cached_profile(key, lat: float, lon: float) -> DensityProfile:
 
 def profile_from_scenario(scenario: Scenario) -> DensityProfile:
     """The density profile of ``scenario.profile_file`` at the scenario's anchor (cached)."""
-    path = scenario.profile_file
-    if path is None:
-        raise ValueError("profile_file=None: the scenario has no profile file")
-    try:
-        key = _file_key(path)
-    except OSError as exc:
-        raise ValueError(f"profile_file={path!r}: cannot read the file: {exc}") from None
+    key = _scenario_file_key(scenario, "profile_file")
     return _cached_profile(key, scenario.latitude_deg, scenario.longitude_deg)
 
 
