@@ -56,7 +56,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .ocean import Current, DensityProfile, Seabed, density_profile
 from .oceandata import current_from_scenario
@@ -495,8 +495,8 @@ class DriftModel:
                 np.add(cur, pert, out=U)
                 if field is not None:
                     U += field.velocity(pos, st.time_s + dt)
-            landed = _implicit_substep(pos, vel, U, resting, m, gV, gm, caV, st.drag_area, tab,
-                                       dtab, inv_dz, i_max, dt, kernel_floor)
+            landed = _implicit_substep(pos, vel, U, resting, m, gV, gm, caV, st.drag_area,
+                                       tab, dtab, inv_dz, i_max, dt, kernel_floor)
             if big_k > 0.0:  # x <- x + sqrt(2 K dt) N(0, 1), particles not resting
                 rng.standard_normal(out=noise)
                 _decay_add_noise(pos, 1.0, noise, math.sqrt(2.0 * big_k * dt), resting)
@@ -643,11 +643,14 @@ def _check_rng(rng) -> None:
 # ---------------------------------------------------------------------------------------
 # the compiled integration step
 # ---------------------------------------------------------------------------------------
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, parallel=True)
 def _implicit_substep(  # pragma: no cover
     pos, vel, U, resting, m, gV, gm, caV, hcda, tab, dtab, inv_dz, i_max, dt, floor_z
 ):
-    """One backward-Euler sub-step of every particle not resting (module docstring).
+    """One backward-Euler sub-step of every particle not resting (module docstring), the
+    particles shared among the cores (each update is independent of the others, so the
+    result does not depend on the split; measured faster than a serial loop from a few
+    particles up).
 
     pos, vel: (n, 3), updated in place; U: (n, 2) water velocity at the new time; m,
     gV = g V, gm = g m, caV = C_a V, hcda = 1/2 C_d A: (n,) per particle; tab, dtab: the
@@ -656,67 +659,77 @@ def _implicit_substep(  # pragma: no cover
     Returns the number of particles that came to rest.
     """
     landed = 0
-    for i in range(pos.shape[0]):
-        if resting[i]:
-            continue
-        # rho and d rho / d depth by table index arithmetic
-        f = min(max(-pos[i, 2] * inv_dz, 0.0), i_max)
-        fl = np.floor(f)
-        ib = int(fl)
-        f -= fl
-        rho = tab[ib] + f * dtab[ib]
-        drho = dtab[ib]
-        # 1/m_eff, dt a_z, c = dt k, beta = dt^2 omega^2
-        inv = 1.0 / (m[i] + caV[i] * rho)
-        az = (rho * gV[i] - gm[i]) * inv * dt
-        c = rho * hcda[i] * inv * dt
-        opb = 1.0 + drho * gV[i] * inv * dt * dt * inv_dz
-        # right-hand side w = r + dt a_z z_hat
-        whx = vel[i, 0] - U[i, 0]
-        why = vel[i, 1] - U[i, 1]
-        wz = vel[i, 2] + az
-        h2 = whx * whx + why * why
-        z2 = wz * wz
-        # start from the lower bound max(s_h, s_z) of |r'|, the exact solutions for a purely
-        # horizontal w (s (1 + c s) = |w_h|) and a purely vertical w (s (1 + beta + c s) =
-        # |w_z|): s = 2 w / (a + sqrt(a^2 + 4 c w)) for s (a + c s) = w
-        wn = np.sqrt(h2)
-        s_h = wn / (1.0 + np.sqrt(1.0 + 4.0 * c * wn))
-        wa = abs(wz)
-        s_z = wa / (opb + np.sqrt(opb * opb + 4.0 * c * wa))
-        s = 2.0 * max(s_h, s_z)
-        # Newton on G(s) = s - sqrt(h2 q1^2 + z2 q2^2), q1 = 1/(1+cs), q2 = 1/(1+beta+cs)
-        q1 = 1.0
-        q2 = 1.0
-        for it in range(NEWTON_ITERATIONS + 1):
-            ct = c * s
-            q1 = 1.0 / (1.0 + ct)
-            q2 = 1.0 / (ct + opb)
-            if it == NEWTON_ITERATIONS:
-                break
-            a1 = q1 * q1 * h2
-            a2 = q2 * q2 * z2
-            rr = np.sqrt(a1 + a2)
-            den = c * (a1 * q1 + a2 * q2) + rr + _TINY  # R G'(s) = R + c (h2 q1^3 + z2 q2^3)
-            s -= (s - rr) * rr / den
-        # r' = (w_h q1, w_z q2); v' = r' + u_w; x' = x + dt v'
-        vel[i, 0] = whx * q1 + U[i, 0]
-        vel[i, 1] = why * q1 + U[i, 1]
-        vel[i, 2] = wz * q2
-        pos[i, 0] += dt * vel[i, 0]
-        pos[i, 1] += dt * vel[i, 1]
-        pos[i, 2] += dt * vel[i, 2]
-        if pos[i, 2] > 0.0:  # the surface is a lid
-            pos[i, 2] = 0.0
-            vel[i, 2] = min(vel[i, 2], 0.0)
-        if pos[i, 2] <= floor_z:  # rest on a flat seabed
-            pos[i, 2] = floor_z
-            vel[i, 0] = 0.0
-            vel[i, 1] = 0.0
-            vel[i, 2] = 0.0
-            resting[i] = True
-            landed += 1
+    for i in prange(pos.shape[0]):
+        landed += _particle_substep(i, pos, vel, U, resting, m, gV, gm, caV, hcda, tab, dtab,
+                                    inv_dz, i_max, dt, floor_z)
     return landed
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _particle_substep(  # pragma: no cover
+    i, pos, vel, U, resting, m, gV, gm, caV, hcda, tab, dtab, inv_dz, i_max, dt, floor_z
+):
+    """The sub-step of particle i; 1 if it came to rest on the seabed, else 0."""
+    if resting[i]:
+        return 0
+    # rho and d rho / d depth by table index arithmetic
+    f = min(max(-pos[i, 2] * inv_dz, 0.0), i_max)
+    fl = np.floor(f)
+    ib = int(fl)
+    f -= fl
+    rho = tab[ib] + f * dtab[ib]
+    drho = dtab[ib]
+    # 1/m_eff, dt a_z, c = dt k, beta = dt^2 omega^2
+    inv = 1.0 / (m[i] + caV[i] * rho)
+    az = (rho * gV[i] - gm[i]) * inv * dt
+    c = rho * hcda[i] * inv * dt
+    opb = 1.0 + drho * gV[i] * inv * dt * dt * inv_dz
+    # right-hand side w = r + dt a_z z_hat
+    whx = vel[i, 0] - U[i, 0]
+    why = vel[i, 1] - U[i, 1]
+    wz = vel[i, 2] + az
+    h2 = whx * whx + why * why
+    z2 = wz * wz
+    # start from the lower bound max(s_h, s_z) of |r'|, the exact solutions for a purely
+    # horizontal w (s (1 + c s) = |w_h|) and a purely vertical w (s (1 + beta + c s) =
+    # |w_z|): s = 2 w / (a + sqrt(a^2 + 4 c w)) for s (a + c s) = w
+    wn = np.sqrt(h2)
+    s_h = wn / (1.0 + np.sqrt(1.0 + 4.0 * c * wn))
+    wa = abs(wz)
+    s_z = wa / (opb + np.sqrt(opb * opb + 4.0 * c * wa))
+    s = 2.0 * max(s_h, s_z)
+    # Newton on G(s) = s - sqrt(h2 q1^2 + z2 q2^2), q1 = 1/(1+cs), q2 = 1/(1+beta+cs)
+    q1 = 1.0
+    q2 = 1.0
+    for it in range(NEWTON_ITERATIONS + 1):
+        ct = c * s
+        q1 = 1.0 / (1.0 + ct)
+        q2 = 1.0 / (ct + opb)
+        if it == NEWTON_ITERATIONS:
+            break
+        a1 = q1 * q1 * h2
+        a2 = q2 * q2 * z2
+        rr = np.sqrt(a1 + a2)
+        den = c * (a1 * q1 + a2 * q2) + rr + _TINY  # R G'(s) = R + c (h2 q1^3 + z2 q2^3)
+        s -= (s - rr) * rr / den
+    # r' = (w_h q1, w_z q2); v' = r' + u_w; x' = x + dt v'
+    vel[i, 0] = whx * q1 + U[i, 0]
+    vel[i, 1] = why * q1 + U[i, 1]
+    vel[i, 2] = wz * q2
+    pos[i, 0] += dt * vel[i, 0]
+    pos[i, 1] += dt * vel[i, 1]
+    pos[i, 2] += dt * vel[i, 2]
+    if pos[i, 2] > 0.0:  # the surface is a lid
+        pos[i, 2] = 0.0
+        vel[i, 2] = min(vel[i, 2], 0.0)
+    if pos[i, 2] <= floor_z:  # rest on a flat seabed
+        pos[i, 2] = floor_z
+        vel[i, 0] = 0.0
+        vel[i, 1] = 0.0
+        vel[i, 2] = 0.0
+        resting[i] = True
+        return 1
+    return 0
 
 
 @njit(cache=True, nogil=True)
