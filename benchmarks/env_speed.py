@@ -8,8 +8,8 @@ environment issue asks for:
 * Particle belief (1,000 particles): the same two ratios.
 * Native vector env vs Gymnasium's SyncVectorEnv over 64 single envs.
 
-Usage: ``python benchmarks/env_speed.py [--steps N] [--envs 64]``. Not a test: nothing here
-asserts on time.
+Usage: ``python benchmarks/env_speed.py [--steps N] [--envs 64] [--repeats 3]``. Not a
+test: nothing here asserts on time.
 """
 
 from __future__ import annotations
@@ -59,34 +59,47 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=20_000, help="single-env steps per run")
     parser.add_argument("--envs", type=int, default=64, help="vector env size")
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="rounds; each figure is its best round (rounds interleave the "
+                             "references and the environments, so load hits both alike)")
     args = parser.parse_args()
     n, steps = args.envs, args.steps
     vsteps = max(steps // 20, 200)
+    cases = {
+        "cart": lambda: single_rate(CartPoleEnv(), steps),
+        "cart_vec": lambda: vector_rate(CartPoleVectorEnv(num_envs=n), n, vsteps * 4),
+        "poisson": lambda: single_rate(SubSearchEnv("benchmark"), steps),
+        "poisson_vec": lambda: vector_rate(SubSearchVectorEnv(n, "benchmark"), n, vsteps // 2),
+        "particle": lambda: single_rate(
+            SubSearchEnv("benchmark", belief_mode="particle", n_particles=1000), steps // 2
+        ),
+        "particle_vec": lambda: vector_rate(
+            SubSearchVectorEnv(n, "benchmark", belief_mode="particle", n_particles=1000),
+            n, vsteps // 2,
+        ),
+        "sync": lambda: vector_rate(
+            gym.vector.SyncVectorEnv([lambda: SubSearchEnv("benchmark") for _ in range(n)]),
+            n, max(vsteps // 10, 50),
+        ),
+    }
+    best = dict.fromkeys(cases, 0.0)
+    for _ in range(args.repeats):
+        for name, run in cases.items():
+            best[name] = max(best[name], run())
 
-    cart = single_rate(CartPoleEnv(), steps)
-    cart_vec = vector_rate(CartPoleVectorEnv(num_envs=n), n, vsteps * 4)
-    rows = []
-    for mode, extra in (("poisson", {}), ("particle", {"n_particles": 1000})):
-        kw = {"belief_mode": mode, **extra}
-        n_single = steps if mode == "poisson" else steps // 2
-        single = single_rate(SubSearchEnv("benchmark", **kw), n_single)
-        vec = vector_rate(SubSearchVectorEnv(n, "benchmark", **kw), n, vsteps // 2)
-        rows.append((mode, single, vec))
-    sync = gym.vector.SyncVectorEnv([lambda: SubSearchEnv("benchmark") for _ in range(n)])
-    sync_rate = vector_rate(sync, n, max(vsteps // 10, 50))
-
-    print(f"CartPole-v1 unwrapped:            {cart:12,.0f} steps/s")
-    print(f"CartPoleVectorEnv({n}):            {cart_vec:12,.0f} env-steps/s")
+    print(f"best of {args.repeats} rounds")
+    print(f"CartPole-v1 unwrapped:            {best['cart']:12,.0f} steps/s")
+    print(f"CartPoleVectorEnv({n}):            {best['cart_vec']:12,.0f} env-steps/s")
     targets = {"poisson": (0.25, 0.3), "particle": (0.1, 0.05)}
-    for mode, single, vec in rows:
-        ts, tv = targets[mode]
+    for mode, (ts, tv) in targets.items():
+        single, vec = best[mode], best[mode + "_vec"]
         print(f"SubSearch {mode:8s} single:        {single:12,.0f} steps/s"
-              f"   ratio {single / cart:.3f} (target >= {ts})")
+              f"   ratio {single / best['cart']:.3f} (target >= {ts})")
         print(f"SubSearch {mode:8s} vector({n}):    {vec:12,.0f} env-steps/s"
-              f"   ratio {vec / cart_vec:.3f} (target >= {tv})")
-    native = rows[0][2]
-    print(f"SyncVectorEnv({n}) of SubSearchEnv: {sync_rate:12,.0f} env-steps/s")
-    print(f"native vector / SyncVectorEnv:    {native / sync_rate:12.1f}x (target >= 10)")
+              f"   ratio {vec / best['cart_vec']:.3f} (target >= {tv})")
+    print(f"SyncVectorEnv({n}) of SubSearchEnv: {best['sync']:12,.0f} env-steps/s")
+    print(f"native vector / SyncVectorEnv:    {best['poisson_vec'] / best['sync']:12.1f}x"
+          " (target >= 10)")
 
 
 if __name__ == "__main__":
