@@ -41,6 +41,8 @@ from .scenario import Scenario
 from .sensors import detection_probability, load_catalog
 
 ACTION_MODES = ("move", "cell")
+#: From this many beliefs (environments x targets) a step's belief update uses all cores.
+THREADED_BELIEFS = 8
 REWARD_MODES = ("sparse", "expected")
 
 
@@ -127,6 +129,8 @@ class SearchCore:
         self._step_durations.flags.writeable = False
         self._rows = np.arange(B)
         self._expected = reward_mode == "expected"
+        # Batches share the belief work among the cores; a single env is faster on one.
+        self._threaded = B * T >= THREADED_BELIEFS
         self.elapsed = np.zeros((B, 1), dtype=np.float32)  # observed fraction of the window
         self.n_found = np.zeros(B, dtype=np.int64)
         self._no_look = np.zeros((B, K), dtype=np.int64)  # a reset's belief: no look yet
@@ -366,7 +370,7 @@ class SearchCore:
                 self._draws, s.cell_size_m, self.nx, self.ny, s.horizon_s, pmf, pmf_index,
                 centres, centre_index, self._inv_counts, self.survival, self._post, s.t0_s,
                 s.detection_reward, self.cost_per_step, s.step_s, self._expected, self.cost,
-                self.prob_success, self.elapsed, self.n_found,
+                self.prob_success, self.elapsed, self.n_found, self._threaded,
             )
         self._drift_particles(duration)
         pos = self.pf.state.position
@@ -376,6 +380,7 @@ class SearchCore:
             s.cell_size_m, self.nx, self.ny, s.horizon_s, pos[:, 0], pos[:, 1], self.pf._w,
             self._post, s.t0_s, s.detection_reward, self.cost_per_step, s.step_s,
             self._expected, self.cost, self.prob_success, self.elapsed, self.n_found,
+            self._threaded,
         )
         self._after_particle_update(ess)
         return rewards, terminated, truncated, detected

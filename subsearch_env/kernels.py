@@ -10,7 +10,7 @@ particle histogram and reweighting); the tests check them against those function
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 @njit(cache=True, nogil=True)
@@ -34,48 +34,73 @@ def poisson_step(  # pragma: no cover
         (B,) float64 probability, under the predicted belief, that this step's looks detect
         the target (belief mass swept times q, repeated looks compounding).
     """
-    n_env, n_cells = survival.shape
-    ny, nx, n_k = inv_counts.shape
+    n_env = survival.shape[0]
     swept = np.zeros(n_env)
-    w = np.empty(n_k)
+    w = np.empty(inv_counts.shape[2])
     for b in range(n_env):
-        row = pmf[min(pmf_index[b], pmf.shape[0] - 1)]
-        centre = centres[b, min(centre_index[b], centres.shape[1] - 1)]
-        cx, cy = centre[0], centre[1]
-        inv = inv_counts[cy, cx]
-        # eq 4 per distance k: Poisson(k) / N_k, renormalised over the distances on the grid
-        norm = 0.0
-        for k in range(n_k):
-            if inv[k] > 0.0:
-                norm += row[k]
-        for k in range(n_k):
-            w[k] = row[k] * inv[k] / norm
-        out = belief_out[b]
-        s_b = survival[b]
-        total = 0.0  # unnormalised prior x survival, written straight into the output row
+        swept[b] = _poisson_env(b, pmf, pmf_index, centres, centre_index, inv_counts,
+                                survival, dest, factor, belief_out, w)
+    return swept
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def poisson_step_threads(  # pragma: no cover
+    pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out
+):
+    """:func:`poisson_step` with the environments shared among the cores (for batches)."""
+    n_env = survival.shape[0]
+    swept = np.zeros(n_env)
+    for b in prange(n_env):
+        w = np.empty(inv_counts.shape[2])
+        swept[b] = _poisson_env(b, pmf, pmf_index, centres, centre_index, inv_counts,
+                                survival, dest, factor, belief_out, w)
+    return swept
+
+
+@njit(cache=True, nogil=True)
+def _poisson_env(  # pragma: no cover
+    b, pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out, w
+):
+    """Environment b of :func:`poisson_step` (``w``: a scratch row of n_k)."""
+    n_cells = survival.shape[1]
+    ny, nx, n_k = inv_counts.shape
+    row = pmf[min(pmf_index[b], pmf.shape[0] - 1)]
+    centre = centres[b, min(centre_index[b], centres.shape[1] - 1)]
+    cx, cy = centre[0], centre[1]
+    inv = inv_counts[cy, cx]
+    # eq 4 per distance k: Poisson(k) / N_k, renormalised over the distances on the grid
+    norm = 0.0
+    for k in range(n_k):
+        if inv[k] > 0.0:
+            norm += row[k]
+    for k in range(n_k):
+        w[k] = row[k] * inv[k] / norm
+    out = belief_out[b]
+    s_b = survival[b]
+    total = 0.0  # unnormalised prior x survival, written straight into the output row
+    for iy in range(ny):
+        dy = abs(iy - cy)
+        base = iy * nx
+        for ix in range(nx):
+            u = w[dy + abs(ix - cx)] * s_b[base + ix]
+            out[base + ix] = u
+            total += u
+    if not total > 0.0:  # every cell with prior mass was searched with q = 1: the prior
         for iy in range(ny):
-            dy = abs(iy - cy)
-            base = iy * nx
             for ix in range(nx):
-                u = w[dy + abs(ix - cx)] * s_b[base + ix]
-                out[base + ix] = u
-                total += u
-        if not total > 0.0:  # every cell with prior mass was searched with q = 1: the prior
-            for iy in range(ny):
-                for ix in range(nx):
-                    out[iy * nx + ix] = w[abs(iy - cy) + abs(ix - cx)]
-            total = 1.0
-        removed = _apply_looks(out, s_b, dest[b], factor[b])  # unnormalised mass removed
-        swept[b] = removed / total
-        left = total - removed
-        if left > 0.0:
-            scale = 1.0 / left
-            for c in range(n_cells):
-                out[c] *= scale
-        else:  # the looks covered all the mass: show the prior
-            for iy in range(ny):
-                for ix in range(nx):
-                    out[iy * nx + ix] = w[abs(iy - cy) + abs(ix - cx)]
+                out[iy * nx + ix] = w[abs(iy - cy) + abs(ix - cx)]
+        total = 1.0
+    removed = _apply_looks(out, s_b, dest[b], factor[b])  # unnormalised mass removed
+    swept = removed / total
+    left = total - removed
+    if left > 0.0:
+        scale = 1.0 / left
+        for c in range(n_cells):
+            out[c] *= scale
+    else:  # the looks covered all the mass: show the prior
+        for iy in range(ny):
+            for ix in range(nx):
+                out[iy * nx + ix] = w[abs(iy - cy) + abs(ix - cx)]
     return swept
 
 
@@ -133,51 +158,77 @@ def particle_step(  # pragma: no cover
         on and off the grid, removed by the looks); ess (R,): 1 / sum(w^2) after the update.
     """
     n_rows, n_part = weights.shape
-    n_cells = nx * ny
     swept = np.zeros(n_rows)
     ess = np.zeros(n_rows)
     labels = np.empty(n_part, dtype=np.int64)
     for r in range(n_rows):
-        b = r // targets
-        base = r * n_part
-        total = 0.0
-        for p in range(n_part):
-            lab = _label(x[base + p], y[base + p], cell_size, nx, ny)
-            labels[p] = lab
-            f = 1.0
-            if lab >= 0:
-                for j in range(dest.shape[1]):
-                    if dest[b, j] == lab:
-                        f *= factor[b, j]
-            w = weights[r, p]
-            swept[r] += w * (1.0 - f)
-            w *= f
-            weights[r, p] = w
-            total += w
-        for c in range(n_cells):
-            belief_out[r, c] = 0.0
-        if total <= 0.0:
-            for c in range(n_cells):
-                belief_out[r, c] = 1.0 / n_cells
-            continue
-        inv_total = 1.0 / total
-        sq = 0.0
-        on_grid = 0.0
-        for p in range(n_part):
-            w = weights[r, p] * inv_total
-            weights[r, p] = w
-            sq += w * w
-            if labels[p] >= 0:
-                belief_out[r, labels[p]] += w
-                on_grid += w
-        ess[r] = 1.0 / sq
-        if on_grid > 0.0:
-            for c in range(n_cells):
-                belief_out[r, c] /= on_grid
-        else:
-            for c in range(n_cells):
-                belief_out[r, c] = 1.0 / n_cells
+        swept[r], ess[r] = _particle_row(r, x, y, weights, targets, dest, factor, cell_size,
+                                         nx, ny, belief_out, labels)
     return swept, ess
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def particle_step_threads(  # pragma: no cover
+    x, y, weights, targets, dest, factor, cell_size, nx, ny, belief_out
+):
+    """:func:`particle_step` with the filters shared among the cores (for batches)."""
+    n_rows, n_part = weights.shape
+    swept = np.zeros(n_rows)
+    ess = np.zeros(n_rows)
+    for r in prange(n_rows):
+        labels = np.empty(n_part, dtype=np.int64)
+        swept[r], ess[r] = _particle_row(r, x, y, weights, targets, dest, factor, cell_size,
+                                         nx, ny, belief_out, labels)
+    return swept, ess
+
+
+@njit(cache=True, nogil=True)
+def _particle_row(  # pragma: no cover
+    r, x, y, weights, targets, dest, factor, cell_size, nx, ny, belief_out, labels
+):
+    """Filter r of :func:`particle_step`: (swept, ess). ``labels``: scratch of n particles."""
+    n_part = weights.shape[1]
+    n_cells = nx * ny
+    b = r // targets
+    base = r * n_part
+    total = 0.0
+    swept = 0.0
+    for p in range(n_part):
+        lab = _label(x[base + p], y[base + p], cell_size, nx, ny)
+        labels[p] = lab
+        f = 1.0
+        if lab >= 0:
+            for j in range(dest.shape[1]):
+                if dest[b, j] == lab:
+                    f *= factor[b, j]
+        w = weights[r, p]
+        swept += w * (1.0 - f)
+        w *= f
+        weights[r, p] = w
+        total += w
+    if total <= 0.0:  # no weight left: a uniform belief, ESS 0
+        for c in range(n_cells):
+            belief_out[r, c] = 1.0 / n_cells
+        return swept, 0.0
+    for c in range(n_cells):
+        belief_out[r, c] = 0.0
+    inv_total = 1.0 / total
+    sq = 0.0
+    on_grid = 0.0
+    for p in range(n_part):
+        w = weights[r, p] * inv_total
+        weights[r, p] = w
+        sq += w * w
+        if labels[p] >= 0:
+            belief_out[r, labels[p]] += w
+            on_grid += w
+    if on_grid > 0.0:
+        for c in range(n_cells):
+            belief_out[r, c] /= on_grid
+    else:
+        for c in range(n_cells):
+            belief_out[r, c] = 1.0 / n_cells
+    return swept, 1.0 / sq
 
 
 @njit(cache=True, nogil=True)
@@ -291,19 +342,25 @@ def poisson_search_step(  # pragma: no cover
     dest, duration, clock, steps, sonar_cell, track, targets_xy, times, target_cell, found, q,
     draws, cell_size, nx, ny, horizon_s, pmf, pmf_index, centres, centre_index, inv_counts,
     survival, belief_out, t0, detection_reward, cost_per_step, step_s, expected, cost,
-    prob_success, elapsed, n_found,
+    prob_success, elapsed, n_found, threaded,
 ):
     """One step with the Poisson belief: :func:`advance_and_detect`, :func:`poisson_step`
-    and :func:`settle_step` in one call. Returns rewards, terminated, truncated, detected."""
+    (``threaded``: :func:`poisson_step_threads`) and :func:`settle_step` in one call.
+    Returns rewards, terminated, truncated, detected."""
     alive = ~found
     factor, detected = advance_and_detect(
         dest, duration, clock, steps, sonar_cell, track, targets_xy, times, target_cell,
         found, q, draws, cell_size, nx, ny, horizon_s,
     )
     # (pmf_index and centre_index may be ``steps`` itself: they are read after the advance)
-    swept = poisson_step(
-        pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out
-    )
+    if threaded:
+        swept = poisson_step_threads(
+            pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out
+        )
+    else:
+        swept = poisson_step(
+            pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out
+        )
     rewards, terminated, truncated = settle_step(
         swept.reshape(-1, 1), alive, detected, duration, clock, t0, horizon_s,
         detection_reward, cost_per_step, step_s, expected, found, cost, prob_success,
@@ -316,10 +373,11 @@ def poisson_search_step(  # pragma: no cover
 def particle_search_step(  # pragma: no cover
     dest, duration, clock, steps, sonar_cell, track, targets_xy, times, target_cell, found, q,
     draws, cell_size, nx, ny, horizon_s, px, py, weights, belief_out, t0, detection_reward,
-    cost_per_step, step_s, expected, cost, prob_success, elapsed, n_found,
+    cost_per_step, step_s, expected, cost, prob_success, elapsed, n_found, threaded,
 ):
     """One step with the particle belief (the clouds already drifted to the new time):
-    :func:`advance_and_detect`, :func:`particle_step` and :func:`settle_step` in one call.
+    :func:`advance_and_detect`, :func:`particle_step` (``threaded``:
+    :func:`particle_step_threads`) and :func:`settle_step` in one call.
     Returns rewards, terminated, truncated, detected and each filter's ESS."""
     alive = ~found
     factor, detected = advance_and_detect(
@@ -327,8 +385,12 @@ def particle_search_step(  # pragma: no cover
         found, q, draws, cell_size, nx, ny, horizon_s,
     )
     n_tgt = found.shape[1]
-    swept, ess = particle_step(px, py, weights, n_tgt, dest, factor, cell_size, nx, ny,
-                               belief_out)
+    if threaded:
+        swept, ess = particle_step_threads(px, py, weights, n_tgt, dest, factor, cell_size, nx,
+                                           ny, belief_out)
+    else:
+        swept, ess = particle_step(px, py, weights, n_tgt, dest, factor, cell_size, nx, ny,
+                                   belief_out)
     rewards, terminated, truncated = settle_step(
         swept.reshape(-1, n_tgt), alive, detected, duration, clock, t0, horizon_s,
         detection_reward, cost_per_step, step_s, expected, found, cost, prob_success,
