@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 
 from .core import SearchCore
-from .render import render_frame, show_frame
+from .render import render_env
 from .scenario import Scenario, load_scenario
 from .spaces import (
     action_space,
@@ -212,14 +212,7 @@ class SubSearchEnv(gym.Env):
         )
 
     def render(self):
-        if self.render_mode is None:
-            gym.logger.warn("render() called without a render_mode; pass render_mode=...")
-            return None
-        frame = render_frame(self.core, 0)
-        if self.render_mode == "human":
-            show_frame(frame, self.metadata["render_fps"])
-            return None
-        return frame
+        return render_env(self.core, self.render_mode, self.metadata["render_fps"])
 
     def close(self) -> None:
         pass

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import gymnasium
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
@@ -19,7 +18,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from .core import SearchCore
 from .gym_env import build_core
-from .render import render_frame, show_frame
+from .render import render_env
 from .scenario import Scenario
 from .spaces import (
     action_space,
@@ -397,14 +396,8 @@ class MultiSonarEnv(ParallelEnv):
         )
 
     def render(self):
-        if self.render_mode is None:
-            gymnasium.logger.warn("render() called without a render_mode; pass render_mode=...")
-            return None
-        frame = render_frame(self.core, 0)
-        if self.render_mode == "human":
-            show_frame(frame, self.metadata["render_fps"])
-            self._shown = True
-            return None
+        frame = render_env(self.core, self.render_mode, self.metadata["render_fps"])
+        self._shown |= self.render_mode == "human"
         return frame
 
     def close(self) -> None:

@@ -58,6 +58,21 @@ def render_frame(core, b: int) -> np.ndarray:
     return np.ascontiguousarray(img[::-1])  # row 0 of the grid is the south edge
 
 
+def render_env(core, render_mode: str | None, fps: float) -> np.ndarray | None:
+    """``Env.render`` of a batch-of-one face: the frame (``"rgb_array"``), or shown in a
+    window (``"human"``, returns None); warns and returns None without a render mode."""
+    if render_mode is None:
+        import gymnasium
+
+        gymnasium.logger.warn("render() called without a render_mode; pass render_mode=...")
+        return None
+    frame = render_frame(core, 0)
+    if render_mode == "human":
+        show_frame(frame, fps)
+        return None
+    return frame
+
+
 def show_frame(frame: np.ndarray, fps: float) -> None:
     """Show a frame in a matplotlib window (``render_mode="human"``)."""
     import matplotlib.pyplot as plt

@@ -25,7 +25,7 @@ from pettingzoo.test import (
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 from subsearch_env import SubSearchEnv, env, parallel_env  # noqa: E402
-from subsearch_env import multi as multi_mod  # noqa: E402
+from subsearch_env import render as render_mod  # noqa: E402
 from subsearch_env.multi import MultiSonarEnv, position_order  # noqa: E402
 from subsearch_env.spaces import elapsed_fraction, normalised_positions  # noqa: E402
 
@@ -84,7 +84,7 @@ def test_aec_api_test_and_seed_test(K, T):
 def test_render_test(K, T, monkeypatch):
     shown = []
     # render_mode="human" draws in a matplotlib window; record the frames instead.
-    monkeypatch.setattr(multi_mod, "show_frame", lambda frame, fps: shown.append(frame))
+    monkeypatch.setattr(render_mod, "show_frame", lambda frame, fps: shown.append(frame))
     render_test(lambda render_mode=None: env(n_sonars=K, n_targets=T, render_mode=render_mode))
     assert shown, "human mode never drew a frame"
     nx, ny = parallel_env().scenario.grid_shape
