@@ -202,47 +202,105 @@ class Scenario:
         return out
 
     def sample_episode(self, rng: np.random.Generator) -> Scenario:
-        """The concrete scenario of one episode; identity when ``randomize`` is false."""
+        """The concrete scenario of one episode; identity when ``randomize`` is false.
+
+        Draws :data:`EPISODE_DRAWS` doubles from ``rng`` (nothing when not randomised) and
+        returns ``episode(episode_values(u), 0)``."""
         if not self.randomize:
             return self
-        # Nine draws, one double each, in this order. numpy's uniform(lo, hi) is
-        # lo + (hi - lo) * u; for lo == 0 that is hi * u to the bit (with or without a fused
-        # multiply-add), so those draws take the cheaper random() and the same values.
-        random = rng.random
-        two_pi = 2.0 * math.pi
-        (cs_lo, cs_hi), (vs_lo, vs_hi) = self.random_current_speed_ms, self.random_initial_speed_ms
-        (f_lo, f_hi), (ds_lo, ds_hi) = self.random_mass_excess, self.random_sonar_distance_m
-        r = self.random_position_radius_m * math.sqrt(random())
-        a = two_pi * random()
+        return self.episode(self.episode_values(rng.random((1, EPISODE_DRAWS))), 0)
+
+    def episode_values(self, u: np.ndarray) -> EpisodeValues:
+        """What E episodes randomise, from their first ``EPISODE_DRAWS`` uniforms (E, 9).
+
+        The draws, in order (each ``uniform(lo, hi)`` as numpy makes it, lo + (hi - lo) u):
+        the start's radius (``R sqrt(u)``, uniform in the disc) and bearing, the mean
+        current's speed and heading, the initial horizontal speed and heading, the mass
+        excess, the sonar's distance and bearing from the start (clipped to the grid).
+        A scenario that is not randomised ignores ``u`` (it may have no columns).
+        """
+        E = u.shape[0]
         x0, y0, z0 = self.initial_position_m
-        cs = cs_hi * random() if cs_lo == 0.0 else rng.uniform(cs_lo, cs_hi)
-        ch = two_pi * random()
-        vs = vs_hi * random() if vs_lo == 0.0 else rng.uniform(vs_lo, vs_hi)
-        vh = two_pi * random()
-        f = f_hi * random() if f_lo == 0.0 else rng.uniform(f_lo, f_hi)
-        ds = ds_hi * random() if ds_lo == 0.0 else rng.uniform(ds_lo, ds_hi)
-        dh = two_pi * random()
-        x, y = x0 + r * math.cos(a), y0 + r * math.sin(a)
+        if not self.randomize:
+            sonar = self.sonar_start_m or (x0, y0)
+            return EpisodeValues(
+                position=np.tile(self.initial_position_m, (E, 1)),
+                current=np.tile(self.mean_current_ms, (E, 1)),
+                velocity=np.tile(self.initial_velocity_ms, (E, 1)),
+                mass_excess=np.full(E, self.mass_excess),
+                sonar_start=np.tile(sonar, (E, 1)),
+            )
+        two_pi = 2.0 * math.pi
+
+        def uniform(col: int, bounds: tuple[float, float]) -> np.ndarray:
+            lo, hi = bounds
+            return lo + (hi - lo) * u[:, col]
+
+        r = self.random_position_radius_m * np.sqrt(u[:, 0])
+        a = two_pi * u[:, 1]
+        cs, ch = uniform(2, self.random_current_speed_ms), two_pi * u[:, 3]
+        vs, vh = uniform(4, self.random_initial_speed_ms), two_pi * u[:, 5]
+        f = uniform(6, self.random_mass_excess)
+        ds, dh = uniform(7, self.random_sonar_distance_m), two_pi * u[:, 8]
+        x, y = x0 + r * np.cos(a), y0 + r * np.sin(a)
         width, height = self.extent_m
-        _in_range("initial_position_m[0] (sampled)", x, 0.0, width)
-        _in_range("initial_position_m[1] (sampled)", y, 0.0, height)
-        # Every other drawn value lies inside ranges validated with this scenario, so the
-        # episode skips the full validation (it runs once per episode in the hot path).
+        for i, (v, hi) in enumerate(((x, width), (y, height))):
+            bad = ~((v >= 0.0) & (v <= hi))
+            if bad.any():
+                _in_range(f"initial_position_m[{i}] (sampled)", float(v[bad][0]), 0.0, hi)
+        if self.random_sonar_distance_m[1] > 0:
+            sonar = np.stack([np.clip(x + ds * np.cos(dh), 0.0, width),
+                              np.clip(y + ds * np.sin(dh), 0.0, height)], axis=1)
+        else:
+            sonar = np.tile(self.sonar_start_m, (E, 1)) if self.sonar_start_m else \
+                np.stack([x, y], axis=1)
+        return EpisodeValues(
+            position=np.stack([x, y, np.full(E, z0)], axis=1),
+            current=np.stack([cs * np.cos(ch), cs * np.sin(ch)], axis=1),
+            velocity=np.stack([vs * np.cos(vh), vs * np.sin(vh),
+                               np.full(E, self.initial_velocity_ms[2])], axis=1),
+            mass_excess=f,
+            sonar_start=sonar,
+        )
+
+    def episode(self, values: EpisodeValues, i: int) -> Scenario:
+        """The concrete scenario of episode ``i`` of ``values`` (:meth:`episode_values`)."""
+        if not self.randomize:
+            return self
+        # Every drawn value lies inside ranges validated with this scenario, so the episode
+        # skips the full validation (it may run once per episode in a hot path).
         ep = object.__new__(Scenario)
         ep.__dict__.update(self.__dict__)
         ep.__dict__.update(
             randomize=False,
-            initial_position_m=(x, y, z0),
-            mean_current_ms=(cs * math.cos(ch), cs * math.sin(ch)),
-            initial_velocity_ms=(vs * math.cos(vh), vs * math.sin(vh), self.initial_velocity_ms[2]),
+            initial_position_m=tuple(float(v) for v in values.position[i]),
+            mean_current_ms=tuple(float(v) for v in values.current[i]),
+            initial_velocity_ms=tuple(float(v) for v in values.velocity[i]),
             mass_kg=None,
-            mass_excess=f,
+            mass_excess=float(values.mass_excess[i]),
         )
         if self.random_sonar_distance_m[1] > 0:
-            sx = min(max(x + ds * math.cos(dh), 0.0), width)
-            sy = min(max(y + ds * math.sin(dh), 0.0), height)
-            ep.__dict__["sonar_start_m"] = (sx, sy)
+            ep.__dict__["sonar_start_m"] = tuple(float(v) for v in values.sonar_start[i])
         return ep
+
+
+#: Doubles a randomised scenario draws per episode (:meth:`Scenario.episode_values`).
+EPISODE_DRAWS = 9
+
+
+@dataclass(frozen=True)
+class EpisodeValues:
+    """What the episodes of a scenario randomise, one row per episode (SI units).
+
+    position (E, 3) last known position; current (E, 2) mean current; velocity (E, 3)
+    initial velocity; mass_excess (E,); sonar_start (E, 2) where the sonars start.
+    """
+
+    position: np.ndarray
+    current: np.ndarray
+    velocity: np.ndarray
+    mass_excess: np.ndarray
+    sonar_start: np.ndarray
 
 
 # ---------------------------------------------------------------------------------------
