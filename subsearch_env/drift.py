@@ -60,7 +60,7 @@ from numba import njit, prange
 
 from .ocean import Current, DensityProfile, Seabed, density_profile
 from .oceandata import current_from_scenario
-from .scenario import Scenario, load_scenario
+from .scenario import EpisodeValues, Scenario, load_scenario
 
 GRAVITY_MS2 = 9.81
 """Gravitational acceleration g [m/s^2] (the value the paper-sinking preset assumes)."""
@@ -217,10 +217,31 @@ _VEHICLE = operator.attrgetter(
 )
 
 
+VEHICLE_COLUMNS = 14
+"""Columns of a vehicle row: x, y, z, u, v, w, current u, v, V, C_a, C_d, A, m (NaN:
+derived from the mass excess), f."""
+
+
 def _vehicle(s: Scenario) -> tuple[float, ...]:
     """The 14 numbers of a scenario the initial state is made of (mass_kg None -> NaN)."""
     p, v, c, vol, ca, cd, area, m, f = _VEHICLE(s)
     return (*p, *v, *c, vol, ca, cd, area, math.nan if m is None else m, f)
+
+
+def vehicle_rows(template: Scenario, values: EpisodeValues) -> np.ndarray:
+    """(E, 14) vehicle rows of the episodes ``values`` of ``template``
+    (:meth:`Scenario.episode_values`): what ``_vehicle(template.episode(values, i))`` gives
+    for every i, without making the scenarios."""
+    E = values.position.shape[0]
+    rows = np.empty((E, VEHICLE_COLUMNS))
+    rows[:] = _vehicle(template)
+    rows[:, 0:3] = values.position
+    rows[:, 3:6] = values.velocity
+    rows[:, 6:8] = values.current
+    rows[:, 13] = values.mass_excess
+    if template.randomize:  # an episode derives its mass from its own mass excess
+        rows[:, 12] = math.nan
+    return rows
 
 
 class DriftModel:
@@ -340,23 +361,29 @@ class DriftModel:
         """The stacked initial states of validated concrete scenarios (n particles each).
 
         Each generator draws exactly what :meth:`initial_state` always drew: n speeds
-        (``uniform(a, b, size=n)``), then n headings; a heading ``uniform(0, 2 pi)`` is
-        ``lower + range * u`` with lower = 0, which is ``2 pi * u`` to the bit (fused or not),
-        so it is drawn as ``random`` times 2 pi. The perturbation of each episode is computed
-        on its own (n,) arrays, as before, so no value depends on the batch around it.
+        (``uniform(a, b, size=n)``), then n headings (``uniform(0, 2 pi, size=n)``): 2n
+        doubles, turned into perturbations by :meth:`states_from_rows`.
         """
-        E = len(scenarios)
-        a, b = self.scenario.perturbation_speed_ms  # every scenario's (same ocean)
-        pert = np.empty((E, n, 2))
+        uniforms = np.empty((len(scenarios), 2 * n))
         for i, rng in enumerate(rngs):
-            speed = rng.uniform(a, b, size=n)
-            heading = rng.random(n)
-            heading *= _TWO_PI
-            np.multiply(speed, np.cos(heading), out=pert[i, :, 0])
-            np.multiply(speed, np.sin(heading), out=pert[i, :, 1])
-        # One row per episode: x, y, z, u, v, w, current u, v, V, C_a, C_d, A, m (NaN:
-        # derived), f.
-        rows = np.array([_vehicle(s) for s in scenarios], dtype=np.float64).reshape(E, 14)
+            rng.random(out=uniforms[i])
+        rows = np.array([_vehicle(s) for s in scenarios], dtype=np.float64)
+        return self.states_from_rows(rows.reshape(len(scenarios), VEHICLE_COLUMNS), n, uniforms)
+
+    def states_from_rows(self, rows: np.ndarray, n: int, uniforms: np.ndarray) -> DriftState:
+        """The stacked initial states of E episodes given by their vehicle rows.
+
+        rows: (E, 14) :func:`vehicle_rows` of concrete episodes of this model's ocean (not
+        checked here); uniforms: (E, 2n) doubles in [0, 1): per episode, the n perturbation
+        speeds' then the n headings' (a speed uniform in [a, b] is ``a + (b - a) u``, a
+        heading ``2 pi u``: numpy's ``uniform`` to the bit). Each episode's perturbation is
+        computed on its own rows, so no value depends on the batch around it.
+        """
+        E = rows.shape[0]
+        a, b = self.scenario.perturbation_speed_ms  # every episode's (same ocean)
+        speed = a + (b - a) * uniforms[:, :n]
+        heading = uniforms[:, n : 2 * n] * _TWO_PI
+        pert = np.stack([speed * np.cos(heading), speed * np.sin(heading)], axis=-1)
         z0 = rows[:, 2].copy()
         bottom = np.asarray(
             self.seabed.depth_at(rows[:, 0].copy(), rows[:, 1].copy()), dtype=np.float64
