@@ -15,20 +15,26 @@ simulates the episodes of many streams in one vectorised drift call when the dri
 has no stochastic forcing; with diffusion or a correlated perturbation each episode is
 simulated on its own so that its noise comes from its own stream. Either way episode ``j``
 of a stream is the same, whatever was simulated beside it.
+
+The episode stream's numbers are all doubles (``random`` and ``uniform``), so a batch draws
+them at once with :func:`~subsearch_env.pcg64.pcg64_doubles` (numpy's PCG64, bit for bit)
+instead of creating a ``Generator`` per episode; a numpy ``Generator`` is made only for what
+needs one (the belief stream, and the drift noise of a stochastic episode).
 """
 
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
 from numpy.random import PCG64, Generator, SeedSequence
 from numpy.random.bit_generator import ISpawnableSeedSequence
 
-from .drift import DriftModel
-from .scenario import Scenario
+from .drift import DriftModel, vehicle_rows
+from .grid import Grid
+from .pcg64 import pcg64_doubles
+from .scenario import EPISODE_DRAWS, EpisodeValues, Scenario
 
 EPISODE, BELIEF = range(2)
 
@@ -36,21 +42,25 @@ EPISODE, BELIEF = range(2)
 class _LazyStreams:
     """The generators of one episode: ``SeedSequence(entropy, spawn_key=(index, k))`` for
     k = EPISODE, BELIEF (the two children ``SeedSequence(entropy, spawn_key=(index,))
-    .spawn(2)`` would give), each created on first use unless given."""
+    .spawn(2)`` would give), each created on first use, at the start of its stream.
+    ``words``: the PCG64 seed words of the EPISODE sequence when already computed."""
 
-    __slots__ = ("_entropy", "_index", "_gens")
+    __slots__ = ("_entropy", "_index", "_words", "_gens")
 
-    def __init__(
-        self, entropy: int, index: int, episode: np.random.Generator | None = None
-    ) -> None:
+    def __init__(self, entropy: int, index: int, words: np.ndarray | None = None) -> None:
         self._entropy = entropy
         self._index = index
-        self._gens: list[np.random.Generator | None] = [episode, None]
+        self._words = words
+        self._gens: list[np.random.Generator | None] = [None, None]
 
     def get(self, i: int) -> np.random.Generator:
         g = self._gens[i]
         if g is None:
-            seq = SeedSequence(self._entropy, spawn_key=(self._index, i))
+            key = (self._index, i)
+            if i == EPISODE and self._words is not None:
+                seq = _SpawnedSeed(self._entropy, key, self._words)
+            else:
+                seq = SeedSequence(self._entropy, spawn_key=key)
             g = self._gens[i] = Generator(PCG64(seq))
         return g
 
@@ -142,32 +152,43 @@ class _SpawnedSeed(ISpawnableSeedSequence):
         return self._full().spawn(n_children)
 
 
-@dataclass
 class Episode:
     """Everything about one episode that no action can change.
 
     Attributes:
-        scenario: the concrete (sampled) scenario of the episode.
+        scenario: the concrete (sampled) scenario of the episode (made on first use).
         times_s: (n_times,) sample times of the trajectories: 0 (loss of contact), then
             the search-interval boundaries t0 + k t_i, k = 0..n (eq 6).
         targets_xy: (n_targets, n_times, 2) true horizontal positions of the targets.
         forecast_xy: (n_times, 2) drift forecast without perturbation (Poisson centre).
+        forecast_cells: (n_times, 2) int64 cell indices (ix, iy) of the forecast, clipped
+            to the grid (``Grid.nearest_cell``).
         detect_draws: (n, n_targets, n_sonars) uniforms: a look of sonar k at target j
             in step i (1-based) succeeds when ``detect_draws[i - 1, j, k] < q``.
+        sonar_start_m: (2,) where the sonars start.
+        vehicle: (14,) the vehicle row of the drift model (``drift.vehicle_rows``).
     """
 
-    scenario: Scenario
-    times_s: np.ndarray
-    targets_xy: np.ndarray
-    forecast_xy: np.ndarray
-    detect_draws: np.ndarray
-    streams: _LazyStreams = field(repr=False)
+    __slots__ = ("_template", "_values", "_index", "_scenario", "times_s", "targets_xy",
+                 "forecast_xy", "forecast_cells", "detect_draws", "sonar_start_m", "vehicle",
+                 "streams")
+
+    def __init__(self, template: Scenario, values: EpisodeValues, index: int, **arrays) -> None:
+        self._template, self._values, self._index = template, values, index
+        self._scenario: Scenario | None = None
+        for name, value in arrays.items():
+            setattr(self, name, value)
+
+    @property
+    def scenario(self) -> Scenario:
+        if self._scenario is None:
+            self._scenario = self._template.episode(self._values, self._index)
+        return self._scenario
 
     @property
     def belief_rng(self) -> np.random.Generator:
         """Stream for the belief (particle-filter cloud, its noise and resampling)."""
         return self.streams.get(BELIEF)
-
 
 
 class EpisodeBank:
@@ -186,6 +207,7 @@ class EpisodeBank:
                  n_sonars: int = 1, n_streams: int = 1, max_batch: int = 64) -> None:
         self.scenario = scenario
         self.drift = drift
+        self.grid = Grid.from_scenario(scenario)
         self.n_targets = n_targets
         self.n_sonars = n_sonars
         self.max_batch = max_batch
@@ -194,6 +216,7 @@ class EpisodeBank:
         # The drift sub-steps of each sampling interval (what advance() would compute).
         self._substeps = [drift.substeps(float(gap)) for gap in np.diff(self.times_s)]
         self._stochastic = scenario.diffusivity_m2s > 0 or scenario.perturbation_correlation_s > 0
+        self._no_noise = np.random.default_rng(0)  # required by the drift, never drawn from
         self._entropy = [0] * n_streams
         self._next = [0] * n_streams
         self._batch = [1] * n_streams
@@ -233,10 +256,10 @@ class EpisodeBank:
         for (s, _, _), ep in zip(requests, self._simulate(requests), strict=True):
             self._pools[s].append(ep)
 
-    def _streams(self, requests: list[tuple[int, int, int]]) -> list[_LazyStreams]:
-        """The streams of the requested episodes, each with its episode generator: that of
-        ``SeedSequence(entropy, spawn_key=(j, EPISODE))``, seeded for the whole batch at
-        once (:func:`_spawned_words`)."""
+    def _streams(self, requests: list[tuple[int, int, int]]) -> tuple[np.ndarray, list]:
+        """The PCG64 seed words (E, 4) of the requested episodes' EPISODE streams,
+        ``SeedSequence(entropy, spawn_key=(j, EPISODE))``, computed for the whole batch at
+        once (:func:`_spawned_words`), and their :class:`_LazyStreams`."""
         rows = []
         for s, entropy, j in requests:
             cached = self._prefix.get(s)
@@ -247,30 +270,34 @@ class EpisodeBank:
         keys = np.full((len(rows), 2), EPISODE, dtype=np.uint64)
         keys[:, 0] = table[:, 5]
         words = _spawned_words(np.ascontiguousarray(table[:, :5]), keys)
-        out = []
-        for (_, entropy, j), w in zip(requests, words, strict=True):
-            if j < 1 << 32:
-                seq = _SpawnedSeed(entropy, (j, EPISODE), w)
-            else:  # a two-word spawn key: numpy's own path
+        for i, (_, entropy, j) in enumerate(requests):
+            if j >= 1 << 32:  # a two-word spawn key: numpy's own path
                 seq = SeedSequence(entropy, spawn_key=(j, EPISODE))
-            out.append(_LazyStreams(entropy, j, Generator(PCG64(seq))))
-        return out
+                words[i] = seq.generate_state(4, np.uint64)
+        return words, [_LazyStreams(e, j, w) for (_, e, j), w in zip(requests, words,
+                                                                      strict=True)]
 
     def _simulate(self, requests: list[tuple[int, int, int]]) -> list[Episode]:
-        E, T = len(requests), self.n_targets
+        E, T, K = len(requests), self.n_targets, self.n_sonars
+        H, s = self.scenario.horizon_steps, self.scenario
         per = T + 1  # the targets and, last, the forecast particle (no perturbation)
-        streams = self._streams(requests)
-        rngs = [st.get(EPISODE) for st in streams]
-        # Each episode draws from its own generator, in this order: its scenario, its
-        # particles' perturbations, its detection uniforms (then, with stochastic forcing,
-        # the drift noise: one episode per call).
-        sample = self.scenario.sample_episode
-        scenarios = [sample(rng) for rng in rngs]
-        state = self.drift.initial_states(scenarios, per, rngs)
+        words, streams = self._streams(requests)
+        # Each episode's stream, in order: its scenario's draws, its particles'
+        # perturbations (per speeds, then per headings), its detection uniforms (then,
+        # with stochastic forcing, the drift noise: one episode per call).
+        n_sample = EPISODE_DRAWS if s.randomize else 0
+        n_draws = n_sample + 2 * per + H * T * K
+        u = pcg64_doubles(words, n_draws)
+        values = s.episode_values(u[:, :n_sample])
+        vehicles = vehicle_rows(s, values)
+        state = self.drift.states_from_rows(vehicles, per, u[:, n_sample : n_sample + 2 * per])
         state.perturbation[per - 1 :: per] = 0.0
-        shape = (self.scenario.horizon_steps, T, self.n_sonars)
-        draws = [rng.random(shape) for rng in rngs]
-        noise_rng = rngs[0]
+        draws = u[:, n_sample + 2 * per :].reshape(E, H, T, K)
+        if self._stochastic:
+            noise_rng = streams[0].get(EPISODE)
+            noise_rng.bit_generator.advance(n_draws)  # past the doubles drawn above
+        else:
+            noise_rng = self._no_noise
         xy = np.empty((E, per, len(self.times_s), 2))
         xy[:, :, 0] = state.position[:, :2].reshape(E, per, 2)
         run = self.drift._run  # what advance() does after its argument checks
@@ -280,15 +307,19 @@ class EpisodeBank:
             if state.resting.all():  # nothing moves or draws any more (drift module doc)
                 xy[:, :, k + 1 :] = xy[:, :, k, None]
                 break
-        # Each episode's trajectories are contiguous views of its block of xy.
+        cells = np.stack(self.grid.nearest_cell(xy[:, T, :, 0], xy[:, T, :, 1]), axis=-1)
+        # Each episode's arrays are contiguous views of its block of the batch.
         return [
             Episode(
-                scenario=ep,
+                s, values, i,
                 times_s=self.times_s,
                 targets_xy=xy[i, :T],
                 forecast_xy=xy[i, T],
+                forecast_cells=cells[i],
                 detect_draws=draws[i],
+                sonar_start_m=values.sonar_start[i],
+                vehicle=vehicles[i],
                 streams=streams[i],
             )
-            for i, ep in enumerate(scenarios)
+            for i in range(E)
         ]

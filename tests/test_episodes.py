@@ -138,12 +138,12 @@ def test_bank_generators_are_the_spawned_children():
     """The episode and belief generators are those of SeedSequence(e, (j,)).spawn(2)."""
     bank = _bank()
     requests = [(0, e, j) for e in ENTROPIES for j in (0, 5, 2**32 + 1)]
-    for (_, e, j), st in zip(requests, bank._streams(requests), strict=True):
+    for (_, e, j), st in zip(requests, bank._streams(requests)[1], strict=True):
         ref_ep, ref_belief = _ref_generators(e, j)
         np.testing.assert_array_equal(st.get(EPISODE).random(8), ref_ep.random(8))
         np.testing.assert_array_equal(st.get(BELIEF).random(8), ref_belief.random(8))
     # the batched seed behaves as numpy's for anything else a caller may ask of it
-    gen = bank._streams([(0, 9, 4)])[0].get(EPISODE)
+    gen = bank._streams([(0, 9, 4)])[1][0].get(EPISODE)
     ref = _ref_generators(9, 4)[0]
     np.testing.assert_array_equal(gen.bit_generator.seed_seq.generate_state(5),
                                   ref.bit_generator.seed_seq.generate_state(5))
