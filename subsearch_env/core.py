@@ -123,6 +123,8 @@ class SearchCore:
         # Posterior beliefs: one per env (Poisson: every target shares it) or per target.
         self._post = np.zeros((B, C) if s.belief_mode == "poisson" else (B * T, C))
         self._combined = np.zeros((B, C)) if (T > 1 and s.belief_mode == "particle") else None
+        self._obs32 = np.zeros(self._post.shape, dtype=np.float32)  # the kernels' float32 copy
+        self._obs32_given = False  # handed out by observed_belief(): write to a new buffer
         self._targets_xy = np.zeros((B, T, len(self._times), 2))
         self._draws = np.zeros((B, H + 1, T, K))  # the episodes' detection uniforms
         self._step_durations = np.full(B, s.step_s)
@@ -206,32 +208,24 @@ class SearchCore:
         """Start the next episode of each environment in ``envs``."""
         s = self.scenario
         envs = np.atleast_1d(np.asarray(envs, dtype=np.int64))
-        eps = [self.bank.next(int(b)) for b in envs]
         starts = np.empty((len(envs), 2))
-        for i, (b, ep) in enumerate(zip(envs, eps, strict=True)):
-            self.episodes[b] = ep
+        bank_next = self.bank.next
+        for i, b in enumerate(envs.tolist()):
+            self.episodes[b] = ep = bank_next(b)
             self._targets_xy[b] = ep.targets_xy
             self._draws[b, 1:] = ep.detect_draws
-            starts[i] = ep.scenario.sonar_start_m or ep.scenario.initial_position_m[:2]
+            starts[i] = ep.sonar_start_m
             if self.particle:
-                self._reset_particles(int(b), ep)
+                self._reset_particles(b, ep)
+            elif self.fixed_time:  # the step-aligned centres of the Poisson priors
+                self._centre_seq[b] = ep.forecast_cells[1:]
             else:
                 self._forecast[b] = ep.forecast_xy
-        self.sonar_cell[envs] = self.grid.label_of(*self.grid.nearest_cell(*starts.T))[:, None]
-        self.time_s[envs] = s.t0_s
-        self.steps[envs] = 0
-        self.found[envs] = False
-        self.n_found[envs] = 0
-        self.elapsed[envs] = 0.0
-        self.cost[envs] = 0.0
-        self.prob_success[envs] = 0.0
-        self.off_grid[envs] = False
-        self.track[envs] = self.sonar_cell[envs, None, :]
-        if not self.particle:
-            self.survival[envs] = 1.0
-        if self.fixed_time and not self.particle:
-            self._precompute(envs)
-        self.target_cell[envs] = self.grid.label(*self._targets_xy[envs, :, 1].T).T  # at t0
+        kernels.reset_state(
+            envs, starts, self._targets_xy, s.cell_size_m, self.nx, self.ny, s.t0_s,
+            self.time_s, self.steps, self.sonar_cell, self.track, self.target_cell, self.found,
+            self.n_found, self.elapsed, self.cost, self.prob_success, self.off_grid,
+        )
         self._reset_belief(envs)
 
     def _reset_particles(self, b: int, ep: Episode) -> None:
@@ -250,12 +244,6 @@ class SearchCore:
         self.pf.state.put(slice(b * self._ppe, (b + 1) * self._ppe), cloud)
         self.pf.positions_changed()
         self.pf._w[self._pf_rows[b]] = 1.0 / self.n_particles
-
-    def _precompute(self, envs: np.ndarray) -> None:
-        """Step-aligned centres of the Poisson priors of the new episodes."""
-        c = self._forecast[envs, 1:]  # at t0 + k t_i, k = 0..n
-        cx, cy = self.grid.nearest_cell(c[..., 0], c[..., 1])
-        self._centre_seq[envs] = np.stack([cx, cy], axis=-1)
 
     # ------------------------------------------------------------------ helpers
     def _interp_envs(self, xy: np.ndarray, envs: np.ndarray, times: np.ndarray) -> np.ndarray:
@@ -297,25 +285,43 @@ class SearchCore:
                                                              self.n_cells))
         return self._post.reshape(self.n_envs, self.n_targets, self.n_cells)
 
+    def observed_belief(self) -> np.ndarray:
+        """(B, C) float32 :attr:`belief`, the observation's channel: a fresh array, which
+        the core never writes again (its next beliefs go to a new buffer)."""
+        if self._combined is not None:
+            return self._combined.astype(np.float32)
+        self._obs32_given = True
+        return self._obs32.reshape(self.n_envs, self.n_cells)
+
+    def _obs_buffer(self, every_row: bool) -> np.ndarray:
+        """The float32 buffer the kernels write next: a new one once the current one was
+        handed out (a copy when only some rows will be written)."""
+        if self._obs32_given:
+            self._obs32 = np.empty_like(self._obs32) if every_row else self._obs32.copy()
+            self._obs32_given = False
+        return self._obs32
+
     def _reset_belief(self, envs: np.ndarray) -> None:
         """The first belief of the new episodes of ``envs``: the prior at t0 (Poisson) or
         the fresh clouds' histograms (particles), before any look."""
         T, C = self.n_targets, self.n_cells
-        no_look, ones = self._no_look[envs], self._no_look_factor[envs]
         if self.particle:
+            no_look, ones = self._no_look[envs], self._no_look_factor[envs]
             P = self.n_particles
             frows = (envs[:, None] * T + np.arange(T)).ravel()
             pos = self.pf.state.position[(frows[:, None] * P + np.arange(P)).ravel()]
             w, post = self.pf._w[frows], np.empty((len(frows), C))
+            obs = np.empty((len(frows), C), dtype=np.float32)
             kernels.particle_step(pos[:, 0], pos[:, 1], w, T, no_look, ones,
-                                  self.scenario.cell_size_m, self.nx, self.ny, post)
+                                  self.scenario.cell_size_m, self.nx, self.ny, post, obs)
             self.pf._w[frows], self._post[frows] = w, post
+            self._obs_buffer(every_row=False)[frows] = obs
         else:
             pmf, pmf_index, centres, centre_index = self._poisson_inputs(self.time_s)
-            post, survival = np.empty((len(envs), C)), self.survival[envs]
-            kernels.poisson_step(pmf, pmf_index[envs], centres[envs], centre_index[envs],
-                                 self._inv_counts, survival, no_look, ones, post)
-            self._post[envs] = post
+            kernels.poisson_reset(envs, pmf, pmf_index, centres, centre_index,
+                                  self._inv_counts, self.survival, self._no_look,
+                                  self._no_look_factor, self._post,
+                                  self._obs_buffer(every_row=False))
         if self._combined is not None:
             self._combine()
 
@@ -368,7 +374,8 @@ class SearchCore:
                 dest, duration, self.time_s, self.steps, self.sonar_cell, self.track,
                 self._targets_xy, self._times, self.target_cell, self.found, self.q,
                 self._draws, s.cell_size_m, self.nx, self.ny, s.horizon_s, pmf, pmf_index,
-                centres, centre_index, self._inv_counts, self.survival, self._post, s.t0_s,
+                centres, centre_index, self._inv_counts, self.survival, self._post,
+                self._obs_buffer(every_row=True), s.t0_s,
                 s.detection_reward, self.cost_per_step, s.step_s, self._expected, self.cost,
                 self.prob_success, self.elapsed, self.n_found, self._threaded,
             )
@@ -378,7 +385,8 @@ class SearchCore:
             dest, duration, self.time_s, self.steps, self.sonar_cell, self.track,
             self._targets_xy, self._times, self.target_cell, self.found, self.q, self._draws,
             s.cell_size_m, self.nx, self.ny, s.horizon_s, pos[:, 0], pos[:, 1], self.pf._w,
-            self._post, s.t0_s, s.detection_reward, self.cost_per_step, s.step_s,
+            self._post, self._obs_buffer(every_row=True), s.t0_s, s.detection_reward,
+            self.cost_per_step, s.step_s,
             self._expected, self.cost, self.prob_success, self.elapsed, self.n_found,
             self._threaded,
         )

@@ -181,7 +181,7 @@ class SubSearchEnv(gym.Env):
     def _obs(self) -> dict[str, np.ndarray]:
         c = self.core
         return {
-            "belief": c.belief[0].astype(np.float32),
+            "belief": c.observed_belief()[0],
             "position": c.cell_xy[c.sonar_cell[0, 0]].copy(),
             "time": elapsed_fraction(c)[0],
         }

@@ -15,7 +15,8 @@ from numba import njit, prange
 
 @njit(cache=True, nogil=True)
 def poisson_step(  # pragma: no cover
-    pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out
+    pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out,
+    obs_out,
 ):
     """Eq 4 prior times the survival map, then this step's looks (Bayes), per environment.
 
@@ -29,6 +30,7 @@ def poisson_step(  # pragma: no cover
         dest: (B, K) int64 cells looked at this step.
         factor: (B, K) float64 (1 - q) of each look (1: no look).
         belief_out: (B, C) float64, receives the posterior after the looks.
+        obs_out: (B, C) float32, receives it too (the observation's dtype).
 
     Returns:
         (B,) float64 probability, under the predicted belief, that this step's looks detect
@@ -39,13 +41,14 @@ def poisson_step(  # pragma: no cover
     w = np.empty(inv_counts.shape[2])
     for b in range(n_env):
         swept[b] = _poisson_env(b, pmf, pmf_index, centres, centre_index, inv_counts,
-                                survival, dest, factor, belief_out, w)
+                                survival, dest, factor, belief_out, obs_out, w)
     return swept
 
 
 @njit(cache=True, nogil=True, parallel=True)
 def poisson_step_threads(  # pragma: no cover
-    pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out
+    pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out,
+    obs_out,
 ):
     """:func:`poisson_step` with the environments shared among the cores (for batches)."""
     n_env = survival.shape[0]
@@ -53,13 +56,14 @@ def poisson_step_threads(  # pragma: no cover
     for b in prange(n_env):
         w = np.empty(inv_counts.shape[2])
         swept[b] = _poisson_env(b, pmf, pmf_index, centres, centre_index, inv_counts,
-                                survival, dest, factor, belief_out, w)
+                                survival, dest, factor, belief_out, obs_out, w)
     return swept
 
 
 @njit(cache=True, nogil=True)
 def _poisson_env(  # pragma: no cover
-    b, pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out, w
+    b, pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out,
+    obs_out, w,
 ):
     """Environment b of :func:`poisson_step` (``w``: a scratch row of n_k)."""
     n_cells = survival.shape[1]
@@ -101,7 +105,24 @@ def _poisson_env(  # pragma: no cover
         for iy in range(ny):
             for ix in range(nx):
                 out[iy * nx + ix] = w[abs(iy - cy) + abs(ix - cx)]
+    out32 = obs_out[b]
+    for c in range(n_cells):
+        out32[c] = out[c]
     return swept
+
+
+@njit(cache=True, nogil=True)
+def poisson_reset(  # pragma: no cover
+    envs, pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out,
+    obs_out,
+):
+    """The first belief of the environments ``envs``: survival 1 (no look yet) and the
+    eq 4 prior (:func:`poisson_step`'s per-environment body with ``factor`` all ones)."""
+    w = np.empty(inv_counts.shape[2])
+    for b in envs:
+        survival[b, :] = 1.0
+        _poisson_env(b, pmf, pmf_index, centres, centre_index, inv_counts, survival, dest,
+                     factor, belief_out, obs_out, w)
 
 
 @njit(cache=True, nogil=True)
@@ -139,8 +160,37 @@ def _label(x, y, cell_size, nx, ny):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
+def reset_state(  # pragma: no cover
+    envs, starts, targets_xy, cell_size, nx, ny, t0, clock, steps, sonar_cell, track,
+    target_cell, found, n_found, elapsed, cost, prob_success, off_grid,
+):
+    """The state of new episodes of ``envs`` at t0: every sonar in the cell of its
+    episode's start ``starts[i]`` (clipped to the grid, as ``Grid.nearest_cell``), clock
+    t0, no step, look, cost or detection yet, the targets in their cells at t0 (trajectory
+    sample 1 of ``targets_xy``)."""
+    for i in range(envs.shape[0]):
+        b = envs[i]
+        ix = min(max(np.floor(starts[i, 0] / cell_size), 0.0), nx - 1.0)
+        iy = min(max(np.floor(starts[i, 1] / cell_size), 0.0), ny - 1.0)
+        cell = int(ix) + nx * int(iy)
+        sonar_cell[b, :] = cell
+        track[b, :, :] = cell
+        off_grid[b, :] = False
+        cost[b, :] = 0.0
+        clock[b] = t0
+        steps[b] = 0
+        n_found[b] = 0
+        elapsed[b, 0] = 0.0
+        prob_success[b] = 0.0
+        for j in range(found.shape[1]):
+            found[b, j] = False
+            target_cell[b, j] = _label(targets_xy[b, j, 1, 0], targets_xy[b, j, 1, 1],
+                                       cell_size, nx, ny)
+
+
+@njit(cache=True, nogil=True)
 def particle_step(  # pragma: no cover
-    x, y, weights, targets, dest, factor, cell_size, nx, ny, belief_out
+    x, y, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out
 ):
     """Reweight particle filters by this step's looks and histogram them onto the grid.
 
@@ -152,6 +202,7 @@ def particle_step(  # pragma: no cover
         dest, factor: (B, K) looked-at cells and their (1 - q).
         belief_out: (R, C) float64, the reweighted histogram normalised over the grid
             (uniform when no weight is on the grid, ``belief.ParticleBelief``'s default).
+        obs_out: (R, C) float32, receives it too.
 
     Returns:
         swept (R,): the probability that this step's looks detected the target (the weight,
@@ -163,13 +214,13 @@ def particle_step(  # pragma: no cover
     labels = np.empty(n_part, dtype=np.int64)
     for r in range(n_rows):
         swept[r], ess[r] = _particle_row(r, x, y, weights, targets, dest, factor, cell_size,
-                                         nx, ny, belief_out, labels)
+                                         nx, ny, belief_out, obs_out, labels)
     return swept, ess
 
 
 @njit(cache=True, nogil=True, parallel=True)
 def particle_step_threads(  # pragma: no cover
-    x, y, weights, targets, dest, factor, cell_size, nx, ny, belief_out
+    x, y, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out
 ):
     """:func:`particle_step` with the filters shared among the cores (for batches)."""
     n_rows, n_part = weights.shape
@@ -178,13 +229,13 @@ def particle_step_threads(  # pragma: no cover
     for r in prange(n_rows):
         labels = np.empty(n_part, dtype=np.int64)
         swept[r], ess[r] = _particle_row(r, x, y, weights, targets, dest, factor, cell_size,
-                                         nx, ny, belief_out, labels)
+                                         nx, ny, belief_out, obs_out, labels)
     return swept, ess
 
 
 @njit(cache=True, nogil=True)
 def _particle_row(  # pragma: no cover
-    r, x, y, weights, targets, dest, factor, cell_size, nx, ny, belief_out, labels
+    r, x, y, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out, labels
 ):
     """Filter r of :func:`particle_step`: (swept, ess). ``labels``: scratch of n particles."""
     n_part = weights.shape[1]
@@ -209,6 +260,7 @@ def _particle_row(  # pragma: no cover
     if total <= 0.0:  # no weight left: a uniform belief, ESS 0
         for c in range(n_cells):
             belief_out[r, c] = 1.0 / n_cells
+            obs_out[r, c] = 1.0 / n_cells
         return swept, 0.0
     for c in range(n_cells):
         belief_out[r, c] = 0.0
@@ -228,6 +280,8 @@ def _particle_row(  # pragma: no cover
     else:
         for c in range(n_cells):
             belief_out[r, c] = 1.0 / n_cells
+    for c in range(n_cells):
+        obs_out[r, c] = belief_out[r, c]
     return swept, 1.0 / sq
 
 
@@ -341,7 +395,7 @@ def settle_step(  # pragma: no cover
 def poisson_search_step(  # pragma: no cover
     dest, duration, clock, steps, sonar_cell, track, targets_xy, times, target_cell, found, q,
     draws, cell_size, nx, ny, horizon_s, pmf, pmf_index, centres, centre_index, inv_counts,
-    survival, belief_out, t0, detection_reward, cost_per_step, step_s, expected, cost,
+    survival, belief_out, obs_out, t0, detection_reward, cost_per_step, step_s, expected, cost,
     prob_success, elapsed, n_found, threaded,
 ):
     """One step with the Poisson belief: :func:`advance_and_detect`, :func:`poisson_step`
@@ -355,11 +409,13 @@ def poisson_search_step(  # pragma: no cover
     # (pmf_index and centre_index may be ``steps`` itself: they are read after the advance)
     if threaded:
         swept = poisson_step_threads(
-            pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out
+            pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out,
+            obs_out,
         )
     else:
         swept = poisson_step(
-            pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out
+            pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out,
+            obs_out,
         )
     rewards, terminated, truncated = settle_step(
         swept.reshape(-1, 1), alive, detected, duration, clock, t0, horizon_s,
@@ -372,7 +428,7 @@ def poisson_search_step(  # pragma: no cover
 @njit(cache=True, nogil=True)
 def particle_search_step(  # pragma: no cover
     dest, duration, clock, steps, sonar_cell, track, targets_xy, times, target_cell, found, q,
-    draws, cell_size, nx, ny, horizon_s, px, py, weights, belief_out, t0, detection_reward,
+    draws, cell_size, nx, ny, horizon_s, px, py, weights, belief_out, obs_out, t0, detection_reward,
     cost_per_step, step_s, expected, cost, prob_success, elapsed, n_found, threaded,
 ):
     """One step with the particle belief (the clouds already drifted to the new time):
@@ -387,10 +443,10 @@ def particle_search_step(  # pragma: no cover
     n_tgt = found.shape[1]
     if threaded:
         swept, ess = particle_step_threads(px, py, weights, n_tgt, dest, factor, cell_size, nx,
-                                           ny, belief_out)
+                                           ny, belief_out, obs_out)
     else:
         swept, ess = particle_step(px, py, weights, n_tgt, dest, factor, cell_size, nx, ny,
-                                   belief_out)
+                                   belief_out, obs_out)
     rewards, terminated, truncated = settle_step(
         swept.reshape(-1, n_tgt), alive, detected, duration, clock, t0, horizon_s,
         detection_reward, cost_per_step, step_s, expected, found, cost, prob_success,

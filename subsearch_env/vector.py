@@ -99,7 +99,7 @@ class SubSearchVectorEnv(gym.vector.VectorEnv):
     def _obs(self) -> dict[str, np.ndarray]:
         c = self.core
         return {
-            "belief": c.belief.astype(np.float32),
+            "belief": c.observed_belief(),
             "position": normalised_positions(c)[:, 0],
             "time": elapsed_fraction(c),
         }

@@ -415,3 +415,23 @@ def test_observations_in_space_every_preset_100k(kwargs):
 def test_num_envs_must_be_a_positive_integer(n, name):
     with pytest.raises(ValueError, match=name):
         SubSearchVectorEnv(n, scenario="paper-neutral")
+
+
+@pytest.mark.parametrize("mode", ["next_step", "same_step"])
+def test_returned_observations_are_never_written_again(mode):
+    """The belief channel is handed out without a copy; later steps and autoresets must
+    write elsewhere."""
+    venv = SubSearchVectorEnv(3, "benchmark", autoreset_mode=AutoresetMode(
+        "NextStep" if mode == "next_step" else "SameStep"), horizon_steps=3)
+    kept = [venv.reset(seed=0)[0]]
+    snapshots = [kept[0]["belief"].copy()]
+    for t in range(8):
+        obs, *_, infos = venv.step(np.full(3, t % 9))
+        kept.append(obs)
+        snapshots.append(obs["belief"].copy())
+        if "final_obs" in infos:
+            kept.append(infos["final_obs"])
+            snapshots.append(infos["final_obs"]["belief"].copy())
+    for o, snap in zip(kept, snapshots, strict=True):
+        np.testing.assert_array_equal(o["belief"], snap)
+    assert not np.array_equal(snapshots[0], snapshots[1])
