@@ -216,8 +216,8 @@ class SearchCore:
             self._draws[b, 1:] = ep.detect_draws
             starts[i] = ep.sonar_start_m
             if self.particle:
-                self._reset_particles(b, ep)
-            elif self.fixed_time:  # the step-aligned centres of the Poisson priors
+                continue
+            if self.fixed_time:  # the step-aligned centres of the Poisson priors
                 self._centre_seq[b] = ep.forecast_cells[1:]
             else:
                 self._forecast[b] = ep.forecast_xy
@@ -226,24 +226,41 @@ class SearchCore:
             self.time_s, self.steps, self.sonar_cell, self.track, self.target_cell, self.found,
             self.n_found, self.elapsed, self.cost, self.prob_success, self.off_grid,
         )
+        if self.particle:
+            self._reset_particles(envs)
         self._reset_belief(envs)
 
-    def _reset_particles(self, b: int, ep: Episode) -> None:
-        """A fresh cloud of P particles per target, drifted from t = 0 to t0 (at the
-        scenario's drift_dt_s: the sinking transient happens here)."""
-        cloud = self.drift.initial_state(self._ppe, ep.belief_rng, scenario=ep.scenario)
-        self.drift.advance(cloud, self.scenario.t0_s, ep.belief_rng)
+    def _reset_particles(self, envs: np.ndarray) -> None:
+        """Fresh clouds of P particles per target for the new episodes of ``envs``, drifted
+        from t = 0 to t0 (at the scenario's drift_dt_s: the sinking transient happens here).
+
+        Each cloud is ``initial_state(P T, belief_rng, scenario=episode)`` of its episode
+        (the same draws from the episode's belief stream), all built and, without
+        stochastic forcing, drifted in one call."""
+        eps = [self.episodes[b] for b in envs.tolist()]
+        n = self._ppe
+        uniforms = np.empty((len(eps), 2 * n))
+        for i, ep in enumerate(eps):
+            ep.belief_rng.random(out=uniforms[i])
+        clouds = self.drift.states_from_rows(np.stack([ep.vehicle for ep in eps]), n, uniforms)
+        if not self._noisy:  # no stochastic forcing: the generator is never drawn from
+            self.drift.advance(clouds, self.scenario.t0_s, self._unused_rng)
+        else:
+            for i, ep in enumerate(eps):
+                cloud = clouds.take(slice(i * n, (i + 1) * n))
+                self.drift.advance(cloud, self.scenario.t0_s, ep.belief_rng)
+                clouds.put(slice(i * n, (i + 1) * n), cloud)
         if self.pf is None:
-            state = DriftState.concatenate([cloud] * self.n_envs)
+            first = clouds.take(slice(0, n))
             self.pf = ParticleBelief(
                 self.grid,
-                state,
+                DriftState.concatenate([first] * self.n_envs),
                 batch_size=self.n_envs * self.n_targets,
                 resample_threshold=self.scenario.resample_threshold,
             )
-        self.pf.state.put(slice(b * self._ppe, (b + 1) * self._ppe), cloud)
+        self.pf.state.put((envs[:, None] * n + np.arange(n)).ravel(), clouds)
         self.pf.positions_changed()
-        self.pf._w[self._pf_rows[b]] = 1.0 / self.n_particles
+        self.pf._w[self._pf_rows[envs].ravel()] = 1.0 / self.n_particles
 
     # ------------------------------------------------------------------ helpers
     def _interp_envs(self, xy: np.ndarray, envs: np.ndarray, times: np.ndarray) -> np.ndarray:
