@@ -34,7 +34,7 @@ from numpy.random.bit_generator import ISpawnableSeedSequence
 from .drift import DriftModel, vehicle_rows
 from .grid import Grid
 from .pcg64 import pcg64_doubles
-from .scenario import EPISODE_DRAWS, EpisodeValues, Scenario
+from .scenario import EPISODE_DRAWS, Scenario
 
 EPISODE, BELIEF = range(2)
 
@@ -152,8 +152,21 @@ class _SpawnedSeed(ISpawnableSeedSequence):
         return self._full().spawn(n_children)
 
 
+class _Batch:
+    """The arrays of E episodes simulated together (one row each) and their streams."""
+
+    __slots__ = ("template", "values", "times_s", "xy", "cells", "draws", "vehicles",
+                 "n_targets", "requests", "words")
+
+    def __init__(self, template, values, times_s, xy, cells, draws, vehicles, n_targets,
+                 requests, words) -> None:
+        self.template, self.values, self.times_s = template, values, times_s
+        self.xy, self.cells, self.draws, self.vehicles = xy, cells, draws, vehicles
+        self.n_targets, self.requests, self.words = n_targets, requests, words
+
+
 class Episode:
-    """Everything about one episode that no action can change.
+    """Everything about one episode that no action can change (views of its batch).
 
     Attributes:
         scenario: the concrete (sampled) scenario of the episode (made on first use).
@@ -167,23 +180,56 @@ class Episode:
             in step i (1-based) succeeds when ``detect_draws[i - 1, j, k] < q``.
         sonar_start_m: (2,) where the sonars start.
         vehicle: (14,) the vehicle row of the drift model (``drift.vehicle_rows``).
+        streams: the episode's generators (``streams.get(EPISODE)`` at its start).
     """
 
-    __slots__ = ("_template", "_values", "_index", "_scenario", "times_s", "targets_xy",
-                 "forecast_xy", "forecast_cells", "detect_draws", "sonar_start_m", "vehicle",
-                 "streams")
+    __slots__ = ("_batch", "_i", "_scenario", "_streams")
 
-    def __init__(self, template: Scenario, values: EpisodeValues, index: int, **arrays) -> None:
-        self._template, self._values, self._index = template, values, index
+    def __init__(self, batch: _Batch, i: int) -> None:
+        self._batch, self._i = batch, i
         self._scenario: Scenario | None = None
-        for name, value in arrays.items():
-            setattr(self, name, value)
+        self._streams: _LazyStreams | None = None
 
     @property
     def scenario(self) -> Scenario:
         if self._scenario is None:
-            self._scenario = self._template.episode(self._values, self._index)
+            self._scenario = self._batch.template.episode(self._batch.values, self._i)
         return self._scenario
+
+    @property
+    def times_s(self) -> np.ndarray:
+        return self._batch.times_s
+
+    @property
+    def targets_xy(self) -> np.ndarray:
+        return self._batch.xy[self._i, : self._batch.n_targets]
+
+    @property
+    def forecast_xy(self) -> np.ndarray:
+        return self._batch.xy[self._i, self._batch.n_targets]
+
+    @property
+    def forecast_cells(self) -> np.ndarray:
+        return self._batch.cells[self._i]
+
+    @property
+    def detect_draws(self) -> np.ndarray:
+        return self._batch.draws[self._i]
+
+    @property
+    def sonar_start_m(self) -> np.ndarray:
+        return self._batch.values.sonar_start[self._i]
+
+    @property
+    def vehicle(self) -> np.ndarray:
+        return self._batch.vehicles[self._i]
+
+    @property
+    def streams(self) -> _LazyStreams:
+        if self._streams is None:
+            _, entropy, j = self._batch.requests[self._i]
+            self._streams = _LazyStreams(entropy, j, self._batch.words[self._i])
+        return self._streams
 
     @property
     def belief_rng(self) -> np.random.Generator:
@@ -220,7 +266,11 @@ class EpisodeBank:
         self._entropy = [0] * n_streams
         self._next = [0] * n_streams
         self._batch = [1] * n_streams
-        self._pools: list[deque[Episode]] = [deque() for _ in range(n_streams)]
+        # Per stream: [batch, next row, end row] ranges and how many episodes they hold.
+        # (Episode objects are made when taken: a pool of thousands of small objects
+        # would make Python's garbage collector slow.)
+        self._pools: list[deque[list]] = [deque() for _ in range(n_streams)]
+        self._left = [0] * n_streams
         self._prefix: dict[int, tuple[int, ...]] = {}  # stream -> (entropy, _run_entropy)
 
     def seed(self, stream: int, entropy: int) -> None:
@@ -228,13 +278,21 @@ class EpisodeBank:
         self._entropy[stream] = int(entropy)
         self._next[stream] = 0
         self._pools[stream].clear()
+        self._left[stream] = 0
         self._batch[stream] = 1  # a seeded reset usually wants just this one episode
 
     def next(self, stream: int) -> Episode:
         """The next episode of a stream."""
-        if not self._pools[stream]:
+        if not self._left[stream]:
             self._refill(stream)
-        return self._pools[stream].popleft()
+        pool = self._pools[stream]
+        entry = pool[0]
+        i = entry[1]
+        entry[1] += 1
+        if entry[1] == entry[2]:
+            pool.popleft()
+        self._left[stream] -= 1
+        return Episode(entry[0], i)
 
     def _refill(self, stream: int) -> None:
         """Simulate ahead for ``stream`` and, in the same call, for every stream whose pool
@@ -245,7 +303,7 @@ class EpisodeBank:
             plan = [
                 (s, self._batch[s])
                 for s in range(len(self._pools))
-                if s == stream or len(self._pools[s]) < max(1, self._batch[s] // 4)
+                if s == stream or self._left[s] < max(1, self._batch[s] // 4)
             ]
         requests = []
         for s, size in plan:
@@ -253,13 +311,17 @@ class EpisodeBank:
             requests += [(s, self._entropy[s], j) for j in range(first, first + size)]
             self._next[s] += size
             self._batch[s] = min(2 * self._batch[s], self.max_batch)
-        for (s, _, _), ep in zip(requests, self._simulate(requests), strict=True):
-            self._pools[s].append(ep)
+        batch = self._simulate(requests)
+        i = 0
+        for s, size in plan:
+            self._pools[s].append([batch, i, i + size])
+            self._left[s] += size
+            i += size
 
-    def _streams(self, requests: list[tuple[int, int, int]]) -> tuple[np.ndarray, list]:
+    def _seed_words(self, requests: list[tuple[int, int, int]]) -> np.ndarray:
         """The PCG64 seed words (E, 4) of the requested episodes' EPISODE streams,
         ``SeedSequence(entropy, spawn_key=(j, EPISODE))``, computed for the whole batch at
-        once (:func:`_spawned_words`), and their :class:`_LazyStreams`."""
+        once (:func:`_spawned_words`)."""
         rows = []
         for s, entropy, j in requests:
             cached = self._prefix.get(s)
@@ -274,14 +336,14 @@ class EpisodeBank:
             if j >= 1 << 32:  # a two-word spawn key: numpy's own path
                 seq = SeedSequence(entropy, spawn_key=(j, EPISODE))
                 words[i] = seq.generate_state(4, np.uint64)
-        return words, [_LazyStreams(e, j, w) for (_, e, j), w in zip(requests, words,
-                                                                      strict=True)]
+        return words
 
-    def _simulate(self, requests: list[tuple[int, int, int]]) -> list[Episode]:
+    def _simulate(self, requests: list[tuple[int, int, int]]) -> _Batch:
+        """The episodes ``(stream, entropy, j)`` of ``requests``, simulated together."""
         E, T, K = len(requests), self.n_targets, self.n_sonars
         H, s = self.scenario.horizon_steps, self.scenario
         per = T + 1  # the targets and, last, the forecast particle (no perturbation)
-        words, streams = self._streams(requests)
+        words = self._seed_words(requests)
         # Each episode's stream, in order: its scenario's draws, its particles'
         # perturbations (per speeds, then per headings), its detection uniforms (then,
         # with stochastic forcing, the drift noise: one episode per call).
@@ -294,7 +356,7 @@ class EpisodeBank:
         state.perturbation[per - 1 :: per] = 0.0
         draws = u[:, n_sample + 2 * per :].reshape(E, H, T, K)
         if self._stochastic:
-            noise_rng = streams[0].get(EPISODE)
+            noise_rng = _LazyStreams(requests[0][1], requests[0][2], words[0]).get(EPISODE)
             noise_rng.bit_generator.advance(n_draws)  # past the doubles drawn above
         else:
             noise_rng = self._no_noise
@@ -308,18 +370,5 @@ class EpisodeBank:
                 xy[:, :, k + 1 :] = xy[:, :, k, None]
                 break
         cells = np.stack(self.grid.nearest_cell(xy[:, T, :, 0], xy[:, T, :, 1]), axis=-1)
-        # Each episode's arrays are contiguous views of its block of the batch.
-        return [
-            Episode(
-                s, values, i,
-                times_s=self.times_s,
-                targets_xy=xy[i, :T],
-                forecast_xy=xy[i, T],
-                forecast_cells=cells[i],
-                detect_draws=draws[i],
-                sonar_start_m=values.sonar_start[i],
-                vehicle=vehicles[i],
-                streams=streams[i],
-            )
-            for i in range(E)
-        ]
+        # Each episode's arrays are contiguous views of its row of the batch.
+        return _Batch(s, values, self.times_s, xy, cells, draws, vehicles, T, requests, words)

@@ -19,7 +19,9 @@ from subsearch_env.drift import DriftModel, DriftState
 from subsearch_env.episodes import (
     BELIEF,
     EPISODE,
+    Episode,
     EpisodeBank,
+    _LazyStreams,
     _run_entropy,
     _spawned_words,
 )
@@ -112,6 +114,11 @@ def _bank(preset: str = "benchmark", n_targets: int = 1, n_sonars: int = 1, n_st
     return EpisodeBank(s, DriftModel(s), n_targets, n_sonars, n_streams, max_batch=8)
 
 
+def _simulate(bank: EpisodeBank, requests) -> list[Episode]:
+    batch = bank._simulate(requests)
+    return [Episode(batch, i) for i in range(len(requests))]
+
+
 def _assert_same_episode(a, b) -> None:
     assert a.scenario == b.scenario
     np.testing.assert_array_equal(a.targets_xy, b.targets_xy)
@@ -138,19 +145,21 @@ def test_bank_generators_are_the_spawned_children():
     """The episode and belief generators are those of SeedSequence(e, (j,)).spawn(2)."""
     bank = _bank()
     requests = [(0, e, j) for e in ENTROPIES for j in (0, 5, 2**32 + 1)]
-    for (_, e, j), st in zip(requests, bank._streams(requests)[1], strict=True):
+    streams = [_LazyStreams(e, j, w) for (_, e, j), w in zip(requests, bank._seed_words(requests),
+                                                              strict=True)]
+    for (_, e, j), st in zip(requests, streams, strict=True):
         ref_ep, ref_belief = _ref_generators(e, j)
         np.testing.assert_array_equal(st.get(EPISODE).random(8), ref_ep.random(8))
         np.testing.assert_array_equal(st.get(BELIEF).random(8), ref_belief.random(8))
     # the batched seed behaves as numpy's for anything else a caller may ask of it
-    gen = bank._streams([(0, 9, 4)])[1][0].get(EPISODE)
+    gen = _LazyStreams(9, 4, bank._seed_words([(0, 9, 4)])[0]).get(EPISODE)
     ref = _ref_generators(9, 4)[0]
     np.testing.assert_array_equal(gen.bit_generator.seed_seq.generate_state(5),
                                   ref.bit_generator.seed_seq.generate_state(5))
     np.testing.assert_array_equal(gen.spawn(2)[1].random(3), ref.spawn(2)[1].random(3))
     np.testing.assert_array_equal(pickle.loads(pickle.dumps(gen)).random(3), ref.random(3))
     with pytest.raises(ValueError):
-        bank._streams([(0, -1, 0)])  # numpy's rule: entropy is a non-negative integer
+        bank._seed_words([(0, -1, 0)])  # numpy's rule: entropy is a non-negative integer
 
 
 # ---------------------------------------------------------------------------------------
@@ -198,10 +207,10 @@ def test_episodes_equal_the_one_at_a_time_reference(case):
 
 def test_episode_is_the_same_alone_or_in_any_batch():
     bank = _bank("benchmark", 2, 2)
-    alone = {(e, j): bank._simulate([(0, e, j)])[0] for e in (3, 4) for j in range(4)}
+    alone = {(e, j): _simulate(bank, [(0, e, j)])[0] for e in (3, 4) for j in range(4)}
     mixed = [(1, 4, 2), (0, 3, 0), (2, 4, 0), (0, 3, 3), (1, 4, 1), (0, 3, 1), (2, 4, 3),
              (0, 3, 2)]
-    for (_, e, j), ep in zip(mixed, bank._simulate(mixed), strict=True):
+    for (_, e, j), ep in zip(mixed, _simulate(bank, mixed), strict=True):
         _assert_same_episode(ep, alone[(e, j)])
     # and through the public interface, with the streams consumed in different orders
     a, b = _bank("benchmark", 2, 2), _bank("benchmark", 2, 2)
