@@ -211,10 +211,10 @@ def particle_step(  # pragma: no cover
     n_rows, n_part = weights.shape
     swept = np.zeros(n_rows)
     ess = np.zeros(n_rows)
-    labels = np.empty(n_part, dtype=np.int64)
+    scratch = np.empty((2, n_part))
     for r in range(n_rows):
         swept[r], ess[r] = _particle_row(r, x, y, weights, targets, dest, factor, cell_size,
-                                         nx, ny, belief_out, obs_out, labels)
+                                         nx, ny, belief_out, obs_out, scratch)
     return swept, ess
 
 
@@ -227,61 +227,75 @@ def particle_step_threads(  # pragma: no cover
     swept = np.zeros(n_rows)
     ess = np.zeros(n_rows)
     for r in prange(n_rows):
-        labels = np.empty(n_part, dtype=np.int64)
+        scratch = np.empty((2, n_part))
         swept[r], ess[r] = _particle_row(r, x, y, weights, targets, dest, factor, cell_size,
-                                         nx, ny, belief_out, obs_out, labels)
+                                         nx, ny, belief_out, obs_out, scratch)
     return swept, ess
 
 
 @njit(cache=True, nogil=True)
 def _particle_row(  # pragma: no cover
-    r, x, y, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out, labels
+    r, x, y, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out, scratch
 ):
-    """Filter r of :func:`particle_step`: (swept, ess). ``labels``: scratch of n particles."""
+    """Filter r of :func:`particle_step`: (swept, ess). ``scratch``: (2, n) float64.
+
+    Written as passes LLVM vectorises (labels, look factors, weights) and one scatter (the
+    histogram)."""
     n_part = weights.shape[1]
     n_cells = nx * ny
     b = r // targets
     base = r * n_part
+    labels, fac = scratch[0], scratch[1]  # labels as floats: -1 off the grid
+    width, height = nx * cell_size, ny * cell_size
+    for p in range(n_part):  # eq 1 labels, as _label, without branches
+        xv, yv = x[base + p], y[base + p]
+        inside = (xv >= 0.0) & (yv >= 0.0) & (xv <= width) & (yv <= height)
+        ix = min(np.floor(xv / cell_size), nx - 1.0)
+        iy = min(np.floor(yv / cell_size), ny - 1.0)
+        labels[p] = ix + nx * iy if inside else -1.0
+        fac[p] = 1.0
+    for j in range(dest.shape[1]):  # each look multiplies its cell's particles by 1 - q
+        cell, f = float(dest[b, j]), factor[b, j]
+        if f != 1.0:
+            for p in range(n_part):
+                fac[p] *= f if labels[p] == cell else 1.0
+    w_row = weights[r]
     total = 0.0
     swept = 0.0
     for p in range(n_part):
-        lab = _label(x[base + p], y[base + p], cell_size, nx, ny)
-        labels[p] = lab
-        f = 1.0
-        if lab >= 0:
-            for j in range(dest.shape[1]):
-                if dest[b, j] == lab:
-                    f *= factor[b, j]
-        w = weights[r, p]
-        swept += w * (1.0 - f)
-        w *= f
-        weights[r, p] = w
+        w = w_row[p]
+        swept += w * (1.0 - fac[p])
+        w *= fac[p]
+        w_row[p] = w
         total += w
+    out, out32 = belief_out[r], obs_out[r]
     if total <= 0.0:  # no weight left: a uniform belief, ESS 0
         for c in range(n_cells):
-            belief_out[r, c] = 1.0 / n_cells
-            obs_out[r, c] = 1.0 / n_cells
+            out[c] = 1.0 / n_cells
+            out32[c] = 1.0 / n_cells
         return swept, 0.0
-    for c in range(n_cells):
-        belief_out[r, c] = 0.0
     inv_total = 1.0 / total
     sq = 0.0
-    on_grid = 0.0
     for p in range(n_part):
-        w = weights[r, p] * inv_total
-        weights[r, p] = w
+        w = w_row[p] * inv_total
+        w_row[p] = w
         sq += w * w
-        if labels[p] >= 0:
-            belief_out[r, labels[p]] += w
-            on_grid += w
+    out[:] = 0.0
+    on_grid = 0.0
+    for p in range(n_part):  # the histogram: the one pass that cannot be vectorised
+        lab = labels[p]
+        if lab >= 0.0:
+            out[int(lab)] += w_row[p]
+            on_grid += w_row[p]
     if on_grid > 0.0:
         for c in range(n_cells):
-            belief_out[r, c] /= on_grid
+            v = out[c] / on_grid
+            out[c] = v
+            out32[c] = v
     else:
         for c in range(n_cells):
-            belief_out[r, c] = 1.0 / n_cells
-    for c in range(n_cells):
-        obs_out[r, c] = belief_out[r, c]
+            out[c] = 1.0 / n_cells
+            out32[c] = 1.0 / n_cells
     return swept, 1.0 / sq
 
 
