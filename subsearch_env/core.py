@@ -144,6 +144,7 @@ class SearchCore:
             self._unused_rng = np.random.default_rng(0)
             self._pf_rows = np.arange(B * T).reshape(B, T)
             self._ppe = P * T  # particles per environment
+            self._filter_dts = self.drift.substeps(s.step_s, s.step_s)  # [t_i]
         else:
             self.survival = np.ones((B, C))  # product of (1 - q) over each cell's looks
             self._forecast = np.zeros((B, len(self._times), 2))
@@ -419,7 +420,9 @@ class SearchCore:
         """
         dt = self.scenario.step_s
         state = self.pf.state
-        if not self._noisy and (duration == duration[0]).all():
+        if not self._noisy and self.fixed_time:  # one sub-step of t_i (advance()'s checks
+            self.drift._run(state, self._filter_dts, self._unused_rng)  # hold at setup)
+        elif not self._noisy and (duration == duration[0]).all():
             # No stochastic forcing: the generator is required but never drawn from.
             self.drift.advance(state, float(duration[0]), self._unused_rng, dt_s=dt)
         else:
