@@ -142,7 +142,6 @@ class SearchCore:
             self._noisy = s.diffusivity_m2s > 0 or s.perturbation_correlation_s > 0
             self.pf: ParticleBelief | None = None  # built at the first reset (needs a state)
             self._unused_rng = np.random.default_rng(0)
-            self._pf_rows = np.arange(B * T).reshape(B, T)
             self._ppe = P * T  # particles per environment
             self._filter_dts = self.drift.substeps(s.step_s, s.step_s)  # [t_i]
         else:
@@ -261,7 +260,6 @@ class SearchCore:
             )
         self.pf.state.put((envs[:, None] * n + np.arange(n)).ravel(), clouds)
         self.pf.positions_changed()
-        self.pf._w[self._pf_rows[envs].ravel()] = 1.0 / self.n_particles
 
     # ------------------------------------------------------------------ helpers
     def _interp_envs(self, xy: np.ndarray, envs: np.ndarray, times: np.ndarray) -> np.ndarray:
@@ -322,18 +320,12 @@ class SearchCore:
     def _reset_belief(self, envs: np.ndarray) -> None:
         """The first belief of the new episodes of ``envs``: the prior at t0 (Poisson) or
         the fresh clouds' histograms (particles), before any look."""
-        T, C = self.n_targets, self.n_cells
         if self.particle:
-            no_look, ones = self._no_look[envs], self._no_look_factor[envs]
-            P = self.n_particles
-            frows = (envs[:, None] * T + np.arange(T)).ravel()
-            pos = self.pf.state.position[(frows[:, None] * P + np.arange(P)).ravel()]
-            w, post = self.pf._w[frows], np.empty((len(frows), C))
-            obs = np.empty((len(frows), C), dtype=np.float32)
-            kernels.particle_step(pos[:, 0], pos[:, 1], w, T, no_look, ones,
-                                  self.scenario.cell_size_m, self.nx, self.ny, post, obs)
-            self.pf._w[frows], self._post[frows] = w, post
-            self._obs_buffer(every_row=False)[frows] = obs
+            pos = self.pf.state.position
+            kernels.particle_reset(envs, pos[:, 0], pos[:, 1], self.pf._w, self.n_targets,
+                                   self._no_look, self._no_look_factor,
+                                   self.scenario.cell_size_m, self.nx, self.ny, self._post,
+                                   self._obs_buffer(every_row=False))
         else:
             pmf, pmf_index, centres, centre_index = self._poisson_inputs(self.time_s)
             kernels.poisson_reset(envs, pmf, pmf_index, centres, centre_index,

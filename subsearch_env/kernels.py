@@ -234,6 +234,21 @@ def particle_step_threads(  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
+def particle_reset(  # pragma: no cover
+    envs, x, y, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out
+):
+    """The first belief of the fresh clouds of ``envs``: equal weights and their
+    histograms (:func:`particle_step`'s per-filter body with ``factor`` all ones)."""
+    n_part = weights.shape[1]
+    scratch = np.empty((2, n_part))
+    for b in envs:
+        for r in range(b * targets, (b + 1) * targets):
+            weights[r, :] = 1.0 / n_part
+            _particle_row(r, x, y, weights, targets, dest, factor, cell_size, nx, ny,
+                          belief_out, obs_out, scratch)
+
+
+@njit(cache=True, nogil=True)
 def _particle_row(  # pragma: no cover
     r, x, y, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out, scratch
 ):
