@@ -470,44 +470,45 @@ class DriftModel:
     def _run(self, st: DriftState, dts: Sequence[float], rng: np.random.Generator) -> None:
         """The kernel: advance ``st`` in place through the sub-steps ``dts``.
 
-        Works on structure-of-arrays copies (3, n) so every hot operation is contiguous, in
-        preallocated buffers with ``out=``; writes back at the end.
+        One compiled call per sub-step (:func:`_drift_substep`) on the state's own arrays:
+        the perturbation update, the implicit step, the diffusion and the clock in one
+        pass; the noise is drawn into per-call buffers just before. A bathymetry seabed is
+        checked after each sub-step (with temporaries), a non-uniform current field
+        evaluated before it.
         """
         n = len(st)
         if n == 0 or not dts:
             if dts:
                 st.time_s += math.fsum(dts)
             return
-        sc = self.scenario
-        tab, dtab = self.density.rho_table, self.density.drho_table
-        inv_dz = 1.0 / self.density.dz_m
-        i_max = float(tab.size - 1)
-        big_k = sc.diffusivity_m2s
-        tau = sc.perturbation_correlation_s
-        ou = tau > 0.0
-        field = self.current
-        field_const = field is not None and field.is_uniform
-        flat = self.seabed.is_flat
-        bottom = -self.seabed.depth_m  # z of a flat seabed
-
-        pos, vel, pert = st.position, st.velocity, st.perturbation  # updated in place
         resting = st.resting
         n_active = n - int(np.count_nonzero(resting))
         if n_active == 0:  # everything rests on the seabed: nothing moves or draws
             st.time_s += math.fsum(dts)
             return
-        m = st.mass
-        gV = GRAVITY_MS2 * st.volume
-        gm = GRAVITY_MS2 * m
-        caV = st.added_mass_coefficient * st.volume
-        noise = np.empty((2, n))  # (component, particle): the draw order of the SoA kernel
-        cur = st.current
-        if field_const:  # fold the constant field into the particles' mean current
-            cur = cur + field.velocity(pos[:1], st.time_s[:1])
+        sc = self.scenario
+        dens = self.density
+        tab, dtab = dens.rho_table, dens.drho_table
+        inv_dz = 1.0 / dens.dz_m
+        i_max = float(tab.size - 1)
+        big_k = sc.diffusivity_m2s
+        tau = sc.perturbation_correlation_s
+        ou = tau > 0.0
+        dif = big_k > 0.0
+        pos, vel, pert = st.position, st.velocity, st.perturbation  # updated in place
+        field = self.current
+        fx = fy = 0.0
+        values = _NO_FIELD
+        if field is not None and field.is_uniform:  # a constant offset of the mean current
+            f = field.velocity(pos[:1], st.time_s[:1])
+            fx, fy = float(f[0, 0]), float(f[0, 1])
             field = None
-        U = cur + pert  # water velocity (n, 2)
+        ou_noise = np.empty((2, n)) if ou else _NO_NOISE  # (component, particle)
+        dif_noise = np.empty((2, n)) if dif else _NO_NOISE
+        e = sd = dsd = 0.0
+        flat = self.seabed.is_flat
         # A flat seabed is handled inside the kernel; a bathymetry grid after each sub-step.
-        kernel_floor = bottom if flat else -np.inf
+        kernel_floor = -self.seabed.depth_m if flat else -math.inf
 
         for dt in dts:
             if n_active == 0:  # everything rests on the seabed
@@ -515,19 +516,21 @@ class DriftModel:
                 continue
             if ou:  # p <- p e + sigma sqrt(1 - e^2) N(0, 1), every particle
                 e = math.exp(-dt / tau)
-                rng.standard_normal(out=noise)
+                rng.standard_normal(out=ou_noise)
                 sd = self.perturbation_std_ms * math.sqrt(-math.expm1(-2.0 * dt / tau))
-                _decay_add_noise(pert, e, noise, sd, None)
-            if ou or field is not None:
-                np.add(cur, pert, out=U)
-                if field is not None:
-                    U += field.velocity(pos, st.time_s + dt)
-            landed = _implicit_substep(pos, vel, U, resting, m, gV, gm, caV, st.drag_area,
-                                       tab, dtab, inv_dz, i_max, dt, kernel_floor)
-            if big_k > 0.0:  # x <- x + sqrt(2 K dt) N(0, 1), particles not resting
-                rng.standard_normal(out=noise)
-                _decay_add_noise(pos, 1.0, noise, math.sqrt(2.0 * big_k * dt), resting)
-            st.time_s += dt
+            if dif:  # x <- x + sqrt(2 K dt) N(0, 1), particles not resting
+                rng.standard_normal(out=dif_noise)
+                dsd = math.sqrt(2.0 * big_k * dt)
+            if field is not None:
+                values = np.ascontiguousarray(
+                    field.velocity(pos, st.time_s + dt), dtype=np.float64
+                )
+            landed = _drift_substep(
+                pos, vel, pert, st.current, values, field is not None, fx, fy, st.mass,
+                st.volume, st.added_mass_coefficient, st.drag_area, resting, st.time_s, tab,
+                dtab, inv_dz, i_max, dt, kernel_floor, ou_noise, e, sd, ou, dif_noise, dsd,
+                dif,
+            )
             if not flat:  # rest where the bathymetry is reached
                 floor_z = -self.seabed.depth_at(pos[:, 0], pos[:, 1])
                 gb = (pos[:, 2] <= floor_z) & ~resting
@@ -670,101 +673,286 @@ def _check_rng(rng) -> None:
 # ---------------------------------------------------------------------------------------
 # the compiled integration step
 # ---------------------------------------------------------------------------------------
-@njit(cache=True, nogil=True, parallel=True)
-def _implicit_substep(  # pragma: no cover
-    pos, vel, U, resting, m, gV, gm, caV, hcda, tab, dtab, inv_dz, i_max, dt, floor_z
+# The particles are taken in blocks of _BLOCK, _CHUNK blocks per parallel task (each task
+# owns one scratch buffer). A block's moving particles are copied into structure-of-arrays
+# rows of the scratch buffer (all of them at once when none rests, else gathered through an
+# index list), and the implicit step runs as a series of short loops over those rows: the
+# coefficients, the lower bound, each Newton iteration, the new state. Every loop is
+# branch-free and LLVM vectorises it (<4 x double> on AVX2/AVX-512); the short bodies let
+# the out-of-order core overlap the long divide/square-root latencies of many particles,
+# which one long loop body does not (it ran ~3x slower). The results are written back to
+# the (n, 3) arrays. A block with every particle resting costs a scan of its flags.
+#
+# No fast-math and no FMA contraction: vector and scalar (remainder) iterations do the same
+# IEEE operations, so a particle's result does not depend on where it falls in a block, the
+# block split or the thread count. The kernel needs numba's noalias promise on its array
+# arguments (parfor bodies get it when their arrays provably do not alias), which is why
+# the bodies avoid bool-typed array reads and ``and``/``or``/``not`` (numba's alias
+# analysis then gives up on the whole loop) and index with unsigned integers (no
+# negative-index wraparound in the address arithmetic).
+_BLOCK = 128
+"""Particles per block: a block's scratch rows (13 KiB) and state (15 KiB) stay in the L1
+cache between the first and the last loop (256: 4% slower, 512: 20%)."""
+
+_CHUNK = 8
+"""Blocks per parallel task."""
+
+_ROWS = 13
+# scratch rows: x, y, z (then the new position), water u, v, relative velocity w (then
+# the new velocity), |w_h|^2, c = dt k, beta = dt^2 omega^2, s = |r'|, landed (0/1)
+_X, _Y, _Z, _UX, _UY, _WX, _WY, _WZ, _H2, _C, _BETA, _S, _LAND = (
+    k * _BLOCK for k in range(_ROWS)
+)
+_u = np.uint64
+
+_NO_FIELD = np.zeros((1, 2))  # stand-ins for the optional arrays (unused when flagged off)
+_NO_NOISE = np.zeros((2, 1))
+
+
+@njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+def _drift_substep(  # pragma: no cover
+    pos, vel, pert, cur, field, has_field, fx, fy, mass, volume, ca, hcda, resting, time_s,
+    tab, dtab, inv_dz, i_max, dt, floor_z, ou_noise, ou_decay, ou_sd, do_ou, dif_noise,
+    dif_sd, do_dif,
 ):
     """One backward-Euler sub-step of every particle not resting (module docstring), the
-    particles shared among the cores (each update is independent of the others, so the
-    result does not depend on the split; measured faster than a serial loop from a few
-    particles up).
+    blocks of particles shared among the cores (each update is independent of the others,
+    so the result does not depend on the split).
 
-    pos, vel: (n, 3), updated in place; U: (n, 2) water velocity at the new time; m,
-    gV = g V, gm = g m, caV = C_a V, hcda = 1/2 C_d A: (n,) per particle; tab, dtab: the
-    density table rho and its increment per table step (depth = -z). The surface is a lid
-    (z <= 0); particles reaching ``floor_z`` (a flat seabed; -inf: none) rest there.
-    Returns the number of particles that came to rest.
+    pos, vel: (n, 3); pert, cur: (n, 2) the particle's perturbation and mean current; mass,
+    volume, ca (C_a), hcda (1/2 C_d A): (n,); resting: (n,) bool; time_s: (n,); all C-
+    contiguous, updated in place where the state changes. The water velocity is
+    (cur + (fx, fy)) + pert, plus field[i] (n, 2) if ``has_field``. tab, dtab: the density
+    table rho and its increment per table step (depth = -z). The surface is a lid (z <= 0);
+    particles reaching ``floor_z`` (a flat seabed; -inf: none) rest there. If ``do_ou``,
+    first pert <- pert ou_decay + ou_sd ou_noise (every particle; noise (2, n)); if
+    ``do_dif``, last x, y += dif_sd dif_noise for the particles still moving. time_s += dt
+    for every particle. Returns the number of particles that came to rest.
     """
+    n = pos.shape[0]
+    P3 = pos.reshape(3 * n)
+    V3 = vel.reshape(3 * n)
+    Q2 = pert.reshape(2 * n)
+    C2 = cur.reshape(2 * n)
+    F2 = field.reshape(field.size)
+    R = resting.view(np.uint8)
+    n_blocks = (n + _BLOCK - 1) // _BLOCK
+    n_tasks = (n_blocks + _CHUNK - 1) // _CHUNK
     landed = 0
-    for i in prange(pos.shape[0]):
-        landed += _particle_substep(i, pos, vel, U, resting, m, gV, gm, caV, hcda, tab, dtab,
-                                    inv_dz, i_max, dt, floor_z)
+    for task in prange(n_tasks):
+        buf = np.empty(_ROWS * _BLOCK)
+        idx = np.empty(_BLOCK, dtype=np.uint64)
+        got = 0
+        for b in range(task * _CHUNK, min(task * _CHUNK + _CHUNK, n_blocks)):
+            lo = b * _BLOCK
+            hi = min(lo + _BLOCK, n)
+            if do_ou:  # p <- p e + sigma sqrt(1 - e^2) N(0, 1), every particle
+                for i0 in range(lo, hi):
+                    i = _u(i0)
+                    Q2[_u(2) * i] = Q2[_u(2) * i] * ou_decay + ou_sd * ou_noise[0, i]
+                    Q2[_u(2) * i + _u(1)] = (
+                        Q2[_u(2) * i + _u(1)] * ou_decay + ou_sd * ou_noise[1, i]
+                    )
+            for i0 in range(lo, hi):
+                time_s[_u(i0)] += dt
+            n_rest = 0
+            for i0 in range(lo, hi):
+                n_rest += R[_u(i0)]
+            cnt = hi - lo - n_rest
+            if cnt == 0:
+                continue
+            dense = cnt == hi - lo
+            if dense:
+                if has_field:
+                    for j in range(cnt):
+                        _water(buf, j, _u(lo + j), C2, Q2, fx, fy)
+                        _add_field(buf, j, _u(lo + j), F2)
+                else:
+                    for j in range(cnt):
+                        _water(buf, j, _u(lo + j), C2, Q2, fx, fy)
+                for j in range(cnt):
+                    _coefficients(buf, j, _u(lo + j), P3, V3, mass, volume, ca, hcda, tab,
+                                  dtab, inv_dz, i_max, dt)
+            else:  # the moving particles' indices
+                k = 0
+                for i0 in range(lo, hi):
+                    idx[k] = _u(i0)
+                    k += 1 - R[_u(i0)]
+                for j in range(cnt):
+                    _water(buf, j, idx[j], C2, Q2, fx, fy)
+                if has_field:
+                    for j in range(cnt):
+                        _add_field(buf, j, idx[j], F2)
+                for j in range(cnt):
+                    _coefficients(buf, j, idx[j], P3, V3, mass, volume, ca, hcda, tab, dtab,
+                                  inv_dz, i_max, dt)
+            for j in range(cnt):
+                _lower_bound(buf, j)
+            for _ in range(NEWTON_ITERATIONS):
+                for j in range(cnt):
+                    _newton(buf, j)
+            for j in range(cnt):
+                _new_state(buf, j, dt, floor_z)
+            if dense:
+                if do_dif:  # x <- x + sqrt(2 K dt) N(0, 1), particles still moving
+                    for j in range(cnt):
+                        _diffuse(buf, j, _u(lo + j), dif_noise, dif_sd)
+                for j in range(cnt):
+                    got += _write(buf, j, _u(lo + j), P3, V3, R)
+            else:
+                if do_dif:
+                    for j in range(cnt):
+                        _diffuse(buf, j, idx[j], dif_noise, dif_sd)
+                for j in range(cnt):
+                    got += _write(buf, j, idx[j], P3, V3, R)
+        landed += got
     return landed
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _particle_substep(  # pragma: no cover
-    i, pos, vel, U, resting, m, gV, gm, caV, hcda, tab, dtab, inv_dz, i_max, dt, floor_z
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _water(buf, j, i, C2, Q2, fx, fy):  # pragma: no cover
+    """Row j <- the water velocity of particle i (uint64): (cur + (fx, fy)) + pert."""
+    i2 = _u(2) * i
+    buf[_UX + j] = (C2[i2] + fx) + Q2[i2]
+    buf[_UY + j] = (C2[i2 + _u(1)] + fy) + Q2[i2 + _u(1)]
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _add_field(buf, j, i, F2):  # pragma: no cover
+    """Row j: add the current field at particle i."""
+    i2 = _u(2) * i
+    buf[_UX + j] += F2[i2]
+    buf[_UY + j] += F2[i2 + _u(1)]
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _coefficients(  # pragma: no cover
+    buf, j, i, P3, V3, mass, volume, ca, hcda, tab, dtab, inv_dz, i_max, dt
 ):
-    """The sub-step of particle i; 1 if it came to rest on the seabed, else 0."""
-    if resting[i]:
-        return 0
-    # rho and d rho / d depth by table index arithmetic
-    f = min(max(-pos[i, 2] * inv_dz, 0.0), i_max)
-    fl = np.floor(f)
-    ib = int(fl)
-    f -= fl
+    """Row j <- particle i's position, right-hand side w = r + dt a_z z_hat, |w_h|^2 and
+    the coefficients c = dt k, beta = dt^2 omega^2 at its depth."""
+    i3 = _u(3) * i
+    z = P3[i3 + _u(2)]
+    # rho and d rho / d depth by table index arithmetic (f >= 0: truncation is floor)
+    f = min(max(-z * inv_dz, 0.0), i_max)
+    ib = _u(f)
+    f -= float(ib)
     rho = tab[ib] + f * dtab[ib]
     drho = dtab[ib]
-    # 1/m_eff, dt a_z, c = dt k, beta = dt^2 omega^2
-    inv = 1.0 / (m[i] + caV[i] * rho)
-    az = (rho * gV[i] - gm[i]) * inv * dt
-    c = rho * hcda[i] * inv * dt
-    opb = 1.0 + drho * gV[i] * inv * dt * dt * inv_dz
-    # right-hand side w = r + dt a_z z_hat
-    whx = vel[i, 0] - U[i, 0]
-    why = vel[i, 1] - U[i, 1]
-    wz = vel[i, 2] + az
-    h2 = whx * whx + why * why
-    z2 = wz * wz
-    # start from the lower bound max(s_h, s_z) of |r'|, the exact solutions for a purely
-    # horizontal w (s (1 + c s) = |w_h|) and a purely vertical w (s (1 + beta + c s) =
-    # |w_z|): s = 2 w / (a + sqrt(a^2 + 4 c w)) for s (a + c s) = w
-    wn = np.sqrt(h2)
-    s_h = wn / (1.0 + np.sqrt(1.0 + 4.0 * c * wn))
-    wa = abs(wz)
-    s_z = wa / (opb + np.sqrt(opb * opb + 4.0 * c * wa))
-    s = 2.0 * max(s_h, s_z)
-    # Newton on G(s) = s - sqrt(h2 q1^2 + z2 q2^2), q1 = 1/(1+cs), q2 = 1/(1+beta+cs)
-    q1 = 1.0
-    q2 = 1.0
-    for it in range(NEWTON_ITERATIONS + 1):
-        ct = c * s
-        q1 = 1.0 / (1.0 + ct)
-        q2 = 1.0 / (ct + opb)
-        if it == NEWTON_ITERATIONS:
-            break
-        a1 = q1 * q1 * h2
-        a2 = q2 * q2 * z2
-        rr = np.sqrt(a1 + a2)
-        den = c * (a1 * q1 + a2 * q2) + rr + _TINY  # R G'(s) = R + c (h2 q1^3 + z2 q2^3)
-        s -= (s - rr) * rr / den
-    # r' = (w_h q1, w_z q2); v' = r' + u_w; x' = x + dt v'
-    vel[i, 0] = whx * q1 + U[i, 0]
-    vel[i, 1] = why * q1 + U[i, 1]
-    vel[i, 2] = wz * q2
-    pos[i, 0] += dt * vel[i, 0]
-    pos[i, 1] += dt * vel[i, 1]
-    pos[i, 2] += dt * vel[i, 2]
-    if pos[i, 2] > 0.0:  # the surface is a lid
-        pos[i, 2] = 0.0
-        vel[i, 2] = min(vel[i, 2], 0.0)
-    if pos[i, 2] <= floor_z:  # rest on a flat seabed
-        pos[i, 2] = floor_z
-        vel[i, 0] = 0.0
-        vel[i, 1] = 0.0
-        vel[i, 2] = 0.0
-        resting[i] = True
-        return 1
-    return 0
+    m = mass[i]
+    gv = GRAVITY_MS2 * volume[i]
+    inv = 1.0 / (m + ca[i] * volume[i] * rho)  # 1 / m_eff
+    az = (rho * gv - GRAVITY_MS2 * m) * inv * dt  # dt a_z
+    beta = drho * gv * inv * dt * dt * inv_dz
+    whx = V3[i3] - buf[_UX + j]
+    why = V3[i3 + _u(1)] - buf[_UY + j]
+    buf[_X + j] = P3[i3]
+    buf[_Y + j] = P3[i3 + _u(1)]
+    buf[_Z + j] = z
+    buf[_WX + j] = whx
+    buf[_WY + j] = why
+    buf[_WZ + j] = V3[i3 + _u(2)] + az
+    buf[_H2 + j] = whx * whx + why * why
+    buf[_C + j] = rho * hcda[i] * inv * dt
+    buf[_BETA + j] = beta
 
 
-@njit(cache=True, nogil=True)
-def _decay_add_noise(a, decay, noise, scale, skip):  # pragma: no cover
-    """a[i, c] <- a[i, c] * decay + scale * noise[c, i] for c = 0, 1 (x and y), for every
-    particle i, or only those with ``skip[i]`` false when ``skip`` is given."""
-    for i in range(a.shape[0]):
-        if skip is not None and skip[i]:
-            continue
-        a[i, 0] = a[i, 0] * decay + scale * noise[0, i]
-        a[i, 1] = a[i, 1] * decay + scale * noise[1, i]
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _lower_bound(buf, j):  # pragma: no cover
+    """Row j: the Newton start max(s_h, s_z), the exact |r'| for a purely horizontal w
+    (s (1 + c s) = |w_h|) and a purely vertical one (s (1 + beta + c s) = |w_z|), where
+    s = 2 w / (a + sqrt(a^2 + 4 c w)) solves s (a + c s) = w.
+
+    The larger root is picked before taking it: s_h >= s_z iff q(s_h) >= 0 for q(s) =
+    c s^2 + (1 + beta) s - |w_z| (increasing), and q(s_h) = beta s_h - d with d = |w_z| -
+    |w_h|; for d > 0 (beta > 0), beta s_h >= d iff s_h >= d / beta iff (s (1 + c s)
+    increasing) |w_h| beta^2 >= d (c d + beta), with the mirror case for beta < 0. So one
+    square root less than computing both.
+    """
+    c = buf[_C + j]
+    beta = buf[_BETA + j]
+    wa = abs(buf[_WZ + j])
+    wn = math.sqrt(abs(buf[_H2 + j]))
+    d = wa - wn
+    lhs = wn * (beta * beta)
+    rhs = d * (c * d + beta)
+    hsel = ((d <= 0.0) & ((beta >= 0.0) | (lhs <= rhs))) | ((beta > 0.0) & (lhs >= rhs))
+    w = wn if hsel else wa
+    a = 1.0 if hsel else 1.0 + beta
+    buf[_S + j] = 2.0 * (w / (a + math.sqrt(abs(a * a + 4.0 * c * w))))
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _newton(buf, j):  # pragma: no cover
+    """Row j: one Newton step on G(s) = s - sqrt(h2 q1^2 + z2 q2^2), q1 = 1/(1 + c s),
+    q2 = 1/(1 + beta + c s), written with d1 = 1/q1, d2 = 1/q2 and P = d1 d2 so that it
+    costs one division and one square root: with sn = sqrt(h2 d2^2 + z2 d1^2) = P R,
+
+        s <- s - (s P - sn) sn P / (c (h2 d2^3 + z2 d1^3) + sn P^2)
+
+    (R G'(s) = R + c (h2 q1^3 + z2 q2^3), times P^3)."""
+    c = buf[_C + j]
+    s = buf[_S + j]
+    wz = buf[_WZ + j]
+    h2 = buf[_H2 + j]
+    ct = c * s
+    d1 = 1.0 + ct
+    d2 = ct + (1.0 + buf[_BETA + j])
+    p = d1 * d2
+    e1 = h2 * (d2 * d2)
+    e2 = (wz * wz) * (d1 * d1)
+    sn = math.sqrt(abs(e1 + e2))
+    buf[_S + j] = s - (s * p - sn) * sn * p / (c * (e1 * d2 + e2 * d1) + sn * p * p + _TINY)
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _new_state(buf, j, dt, floor_z):  # pragma: no cover
+    """Row j: r' = (w_h q1, w_z q2); v' = r' + u_w; x' = x + dt v'; the surface lid and a
+    flat seabed (rest there: velocity zero, landed flag 1)."""
+    ct = buf[_C + j] * buf[_S + j]
+    d1 = 1.0 + ct
+    d2 = ct + (1.0 + buf[_BETA + j])
+    rp = 1.0 / (d1 * d2)
+    q1 = d2 * rp
+    q2 = d1 * rp
+    vx = buf[_WX + j] * q1 + buf[_UX + j]
+    vy = buf[_WY + j] * q1 + buf[_UY + j]
+    vz = buf[_WZ + j] * q2
+    px = buf[_X + j] + dt * vx
+    py = buf[_Y + j] + dt * vy
+    pz = buf[_Z + j] + dt * vz
+    vz = min(vz, 0.0) if pz > 0.0 else vz  # the surface is a lid
+    pz = 0.0 if pz > 0.0 else pz
+    land = pz <= floor_z  # rest on a flat seabed
+    buf[_X + j] = px
+    buf[_Y + j] = py
+    buf[_Z + j] = floor_z if land else pz
+    buf[_WX + j] = 0.0 if land else vx
+    buf[_WY + j] = 0.0 if land else vy
+    buf[_WZ + j] = 0.0 if land else vz
+    buf[_LAND + j] = 1.0 if land else 0.0
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _diffuse(buf, j, i, noise, sd):  # pragma: no cover
+    """Row j: x, y += sd noise[:, i] unless the particle just landed."""
+    moving = buf[_LAND + j] == 0.0
+    x = buf[_X + j]
+    y = buf[_Y + j]
+    buf[_X + j] = x + sd * noise[0, i] if moving else x
+    buf[_Y + j] = y + sd * noise[1, i] if moving else y
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _write(buf, j, i, P3, V3, R):  # pragma: no cover
+    """Particle i <- row j (position, velocity, resting flag); 1 if it landed, else 0."""
+    i3 = _u(3) * i
+    P3[i3] = buf[_X + j]
+    P3[i3 + _u(1)] = buf[_Y + j]
+    P3[i3 + _u(2)] = buf[_Z + j]
+    V3[i3] = buf[_WX + j]
+    V3[i3 + _u(1)] = buf[_WY + j]
+    V3[i3 + _u(2)] = buf[_WZ + j]
+    landed = int(buf[_LAND + j])
+    R[i] = landed
+    return landed

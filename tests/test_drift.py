@@ -262,6 +262,70 @@ def test_progress_bar_does_not_change_results(capsys):
     assert _digest(3, progress=True) == _digest(3, progress=False)
 
 
+def _mixed_state(n: int = 700, **overrides):
+    """A benchmark-episode cloud, part of it (scattered) resting on the seabed."""
+    ep = load_scenario("benchmark").sample_episode(np.random.default_rng(0))
+    model = DriftModel(ep.replace(**overrides) if overrides else ep)
+    st = model.initial_state(n, np.random.default_rng(1))
+    model.advance(st, 1200.0, np.random.default_rng(2))
+    rest = np.random.default_rng(3).random(n) < 0.3
+    rest[130:400] = False  # whole blocks of moving particles, and of resting ones
+    rest[450:600] = True
+    st.resting[rest] = True
+    st.position[rest, 2] = -ep.seabed_depth_m
+    st.velocity[rest] = 0.0
+    return model, st
+
+
+def test_a_particle_does_not_depend_on_its_neighbours_or_the_split():
+    """Each particle's update is its own: the same bits whatever particles surround it
+    (the kernel's blocks, resting neighbours, the remainder of a vector loop)."""
+    model, st = _mixed_state()
+    moving = ~st.resting
+    ref = st.copy()
+    model.advance(ref, 1800.0, np.random.default_rng(0), dt_s=1800.0)
+    for sub in (slice(1, None), slice(5, 613), slice(131, 390)):
+        part = st.take(sub)
+        model.advance(part, 1800.0, np.random.default_rng(0), dt_s=1800.0)
+        for name in ("position", "velocity", "resting", "time_s"):
+            np.testing.assert_array_equal(getattr(part, name), getattr(ref, name)[sub])
+    # the moving particles again, with all resting ones removed (dense blocks only)
+    part = st.take(np.flatnonzero(moving))
+    model.advance(part, 1800.0, np.random.default_rng(0), dt_s=1800.0)
+    np.testing.assert_array_equal(part.position, ref.position[moving])
+    np.testing.assert_array_equal(part.velocity, ref.velocity[moving])
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_thread_count_does_not_change_results(threads):
+    import numba
+
+    model, st = _mixed_state(perturbation_correlation_s=3600.0, diffusivity_m2s=0.1)
+    ref = st.copy()
+    model.advance(ref, 3600.0, np.random.default_rng(4), dt_s=600.0)
+    before = numba.get_num_threads()
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        model.advance(st, 3600.0, np.random.default_rng(4), dt_s=600.0)
+    finally:
+        numba.set_num_threads(before)
+    for name in ("position", "velocity", "perturbation", "resting", "time_s"):
+        np.testing.assert_array_equal(getattr(st, name), getattr(ref, name), err_msg=name)
+
+
+def test_resting_particles_stay_put_while_others_move():
+    model, st = _mixed_state(diffusivity_m2s=0.1)
+    rest = st.resting.copy()
+    before = st.copy()
+    model.advance(st, 1200.0, np.random.default_rng(5), dt_s=300.0)
+    for name in ("position", "velocity", "perturbation"):
+        np.testing.assert_array_equal(getattr(st, name)[rest], getattr(before, name)[rest])
+    np.testing.assert_array_equal(st.time_s, before.time_s + 1200.0)
+    assert st.resting[rest].all()
+    moved = ~rest & ~st.resting
+    assert moved.sum() > 100 and (st.position[moved, 0] != before.position[moved, 0]).all()
+
+
 # ---------------------------------------------------------------------------------------
 # stacking states of different episodes
 # ---------------------------------------------------------------------------------------
