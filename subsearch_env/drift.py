@@ -155,9 +155,17 @@ class DriftState:
             idx = [int(idx)]
         return DriftState(**{k: np.array(v[idx]) for k, v in self._fields().items()})
 
+    def rows(self, start: int, stop: int) -> DriftState:
+        """The particles ``start .. stop - 1`` as views: writing them writes this state."""
+        view = object.__new__(DriftState)
+        for k, v in self._fields().items():
+            setattr(view, k, v[start:stop])
+        return view
+
     def put(self, idx: np.ndarray | slice | Sequence[int], other: DriftState) -> None:
         """Replace the particles ``idx`` of this state by ``other``'s, in place."""
-        count = np.arange(len(self))[idx].size
+        count = len(range(len(self))[idx]) if isinstance(idx, slice) else \
+            np.arange(len(self))[idx].size
         if count != len(other):
             raise ValueError(f"idx selects {count} particles but other has {len(other)}")
         for k, v in self._fields().items():

@@ -377,6 +377,21 @@ def test_take_put_advance_a_subset():
         stacked.put(idx[:-1], parts[1])
 
 
+def test_rows_are_views_that_advance_in_place():
+    model, parts = _episodes()
+    stacked = DriftState.concatenate([p.copy() for p in parts])
+    n0, n1 = len(parts[0]), len(parts[1])
+    view = stacked.rows(n0, n0 + n1)
+    assert len(view) == n1 and np.shares_memory(view.position, stacked.position)
+    model.advance(view, 3600.0, np.random.default_rng(0))
+    model.advance(parts[1], 3600.0, np.random.default_rng(0))
+    np.testing.assert_array_equal(stacked.position[n0 : n0 + n1], parts[1].position)
+    np.testing.assert_array_equal(stacked.time_s[:n0], 0.0)
+    stacked.put(slice(0, n0), parts[0])  # a slice is counted without an index array
+    with pytest.raises(ValueError, match="idx"):
+        stacked.put(slice(0, n0 + 1), parts[0])
+
+
 # ---------------------------------------------------------------------------------------
 # argument validation
 # ---------------------------------------------------------------------------------------
