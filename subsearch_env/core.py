@@ -258,7 +258,8 @@ class SearchCore:
                 batch_size=self.n_envs * self.n_targets,
                 resample_threshold=self.scenario.resample_threshold,
             )
-        self.pf.state.put((envs[:, None] * n + np.arange(n)).ravel(), clouds)
+        for i, b in enumerate(envs.tolist()):
+            self.pf.state.put(slice(b * n, (b + 1) * n), clouds.rows(i * n, (i + 1) * n))
         self.pf.positions_changed()
 
     # ------------------------------------------------------------------ helpers
