@@ -18,7 +18,19 @@ particles at one time (the usual case: the two bracketing time slices are blende
 step) and once with per-particle times spread over an hour (as when episodes of different
 ages share one state: full 4-D interpolation). A third line adds the bathymetry and profile
 files (against a flat seabed and the built-in profile): the seabed look-up under every
-particle costs about as much again as the current.
+particle costs about as much again as the current. (Both are numpy work outside the
+compiled kernel, so their ratios grew when the kernel got faster. With the vectorised
+kernel (2026-12, 2-core AVX-512 machine): the ionian runs with a constant current
+24 -> 41 M particle-steps/s (their bathymetry look-up stays), with the file 12 -> 15 and
+9.4 -> 11 (4-D), so the slowdowns went 2.0x -> 2.8x and 2.5x -> 3.7x, past the old 3x
+limit; no files 53 -> 179.)
+
+Last, the search environment's call: ``advance(state, 1800, rng, dt_s=1800)`` (one implicit
+sub-step per search interval) on 64,000 particles of the ``benchmark`` preset, all moving,
+and 64 episodes x 1,000 particles after their sinkers came to rest. Figures (same machine,
+before -> after the vectorised kernel): all moving 1.49 -> 0.48 ms per call, the mix
+(15,000 moving) 0.59 -> 0.11 ms; paper-neutral at dt = 60 s 53 -> 176 M particle-steps/s,
+with OU and diffusion 15 -> 21 (the normal draws dominate), paper-sinking 400 -> 1240.
 """
 
 from __future__ import annotations
@@ -158,6 +170,7 @@ def main() -> None:
             f"max |position difference| {diff:.2e} m"
         )
     file_current_ratio(n, duration, args.dt, args.repeats, steps)
+    env_step_cost(max(args.repeats, 3) * 20)
 
 
 def file_current_ratio(n: int, duration: float, dt: float, repeats: int, steps: int) -> None:
@@ -198,6 +211,35 @@ def file_current_ratio(n: int, duration: float, dt: float, repeats: int, steps: 
         print(
             f"    {label}  {n * steps / best[f] / 1e6:5.1f} vs {n * steps / best[c] / 1e6:5.1f}"
             f" M particle-steps/s: slowdown {best[f] / best[c]:4.2f}x ({note})"
+        )
+
+
+def env_step_cost(repeats: int) -> None:
+    """Time per ``advance(state, 1800, rng, dt_s=1800)`` call on 64,000 particles."""
+    template = load_scenario("benchmark")
+    episode = template.sample_episode(np.random.default_rng(0))
+    model = DriftModel(episode)
+    moving = model.initial_state(64_000, np.random.default_rng(1))
+    model.advance(moving, episode.t0_s, np.random.default_rng(2))
+    rng = np.random.default_rng(3)
+    episodes = [template.sample_episode(rng) for _ in range(64)]
+    mix = model.initial_states(episodes, 1000, [np.random.default_rng(i) for i in range(64)])
+    model.advance(mix, episode.t0_s + 3 * 1800.0, rng, dt_s=1800.0)  # sinkers at rest
+
+    def step(start: DriftState) -> float:
+        st = start.copy()
+        return _time(lambda: model.advance(st, 1800.0, rng, dt_s=1800.0), 1)
+
+    # the moving cloud is restored before every call (it would sink and rest)
+    t_moving = min(step(moving) for _ in range(repeats))
+    t_mix = _time(lambda: model.advance(mix, 1800.0, rng, dt_s=1800.0), repeats)
+    print("  the environment's call: advance(state, 1800 s, dt_s=1800 s), 64,000 particles")
+    cases = (("all moving", t_moving, moving), ("64 episodes, sinkers resting", t_mix, mix))
+    for label, t, st in cases:
+        active = int(np.count_nonzero(~st.resting))
+        print(
+            f"    {label:29s} {t * 1e3:6.3f} ms per call  ({active} moving, "
+            f"{t / max(active, 1) * 1e9:5.2f} ns per moving particle)"
         )
 
 

@@ -688,8 +688,10 @@ def _check_rng(rng) -> None:
 # coefficients, the lower bound, each Newton iteration, the new state. Every loop is
 # branch-free and LLVM vectorises it (<4 x double> on AVX2/AVX-512); the short bodies let
 # the out-of-order core overlap the long divide/square-root latencies of many particles,
-# which one long loop body does not (it ran ~3x slower). The results are written back to
-# the (n, 3) arrays. A block with every particle resting costs a scan of its flags.
+# which one long loop body does not (one fused loop ran 1.5x slower). The results are
+# written back to the (n, 3) arrays. A block with every particle resting costs a scan of its
+# flags (and its clock and perturbation updates). About 11 ns per moving particle and core
+# (AVX-512, 2026-12): ~6 ns of it are the 5 divisions and 4 square roots.
 #
 # No fast-math and no FMA contraction: vector and scalar (remainder) iterations do the same
 # IEEE operations, so a particle's result does not depend on where it falls in a block, the
@@ -700,7 +702,7 @@ def _check_rng(rng) -> None:
 # negative-index wraparound in the address arithmetic).
 _BLOCK = 128
 """Particles per block: a block's scratch rows (13 KiB) and state (15 KiB) stay in the L1
-cache between the first and the last loop (256: 4% slower, 512: 20%)."""
+cache between the first and the last loop (256: a few % slower, 512: ~20%)."""
 
 _CHUNK = 8
 """Blocks per parallel task."""
