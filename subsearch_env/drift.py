@@ -490,10 +490,10 @@ class DriftModel:
                 st.time_s += math.fsum(dts)
             return
         resting = st.resting
-        n_active = n - int(np.count_nonzero(resting))
-        if n_active == 0:  # everything rests on the seabed: nothing moves or draws
-            st.time_s += math.fsum(dts)
+        if resting[resting.argmin()]:  # (argmin: the first moving particle, if any)
+            st.time_s += math.fsum(dts)  # everything rests on the seabed: nothing moves or draws
             return
+        n_active = -1  # particles moving at the start of the next sub-step (-1: some)
         sc = self.scenario
         dens = self.density
         tab, dtab = dens.rho_table, dens.drho_table
@@ -533,7 +533,7 @@ class DriftModel:
                 values = np.ascontiguousarray(
                     field.velocity(pos, st.time_s + dt), dtype=np.float64
                 )
-            landed = _drift_substep(
+            moving, landed = _drift_substep(
                 pos, vel, pert, st.current, values, field is not None, fx, fy, st.mass,
                 st.volume, st.added_mass_coefficient, st.drag_area, resting, st.time_s, tab,
                 dtab, inv_dz, i_max, dt, kernel_floor, ou_noise, e, sd, ou, dif_noise, dsd,
@@ -547,7 +547,7 @@ class DriftModel:
                     vel[gb] = 0.0
                     pos[gb, 2] = floor_z[gb]
                     landed += int(np.count_nonzero(gb))
-            n_active -= landed
+            n_active = moving - landed
 
 
 # ---------------------------------------------------------------------------------------
@@ -737,7 +737,8 @@ def _drift_substep(  # pragma: no cover
     particles reaching ``floor_z`` (a flat seabed; -inf: none) rest there. If ``do_ou``,
     first pert <- pert ou_decay + ou_sd ou_noise (every particle; noise (2, n)); if
     ``do_dif``, last x, y += dif_sd dif_noise for the particles still moving. time_s += dt
-    for every particle. Returns the number of particles that came to rest.
+    for every particle. Returns (the number of particles that were moving, the number of
+    those that came to rest).
     """
     n = pos.shape[0]
     P3 = pos.reshape(3 * n)
@@ -748,11 +749,13 @@ def _drift_substep(  # pragma: no cover
     R = resting.view(np.uint8)
     n_blocks = (n + _BLOCK - 1) // _BLOCK
     n_tasks = (n_blocks + _CHUNK - 1) // _CHUNK
+    moving = 0
     landed = 0
     for task in prange(n_tasks):
         buf = np.empty(_ROWS * _BLOCK)
         idx = np.empty(_BLOCK, dtype=np.uint64)
         got = 0
+        seen = 0
         for b in range(task * _CHUNK, min(task * _CHUNK + _CHUNK, n_blocks)):
             lo = b * _BLOCK
             hi = min(lo + _BLOCK, n)
@@ -769,6 +772,7 @@ def _drift_substep(  # pragma: no cover
             for i0 in range(lo, hi):
                 n_rest += R[_u(i0)]
             cnt = hi - lo - n_rest
+            seen += cnt
             if cnt == 0:
                 continue
             dense = cnt == hi - lo
@@ -815,8 +819,9 @@ def _drift_substep(  # pragma: no cover
                         _diffuse(buf, j, idx[j], dif_noise, dif_sd)
                 for j in range(cnt):
                     got += _write(buf, j, idx[j], P3, V3, R)
+        moving += seen
         landed += got
-    return landed
+    return moving, landed
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
