@@ -378,7 +378,9 @@ class DriftModel:
         rows = np.array([_vehicle(s) for s in scenarios], dtype=np.float64)
         return self.states_from_rows(rows.reshape(len(scenarios), VEHICLE_COLUMNS), n, uniforms)
 
-    def states_from_rows(self, rows: np.ndarray, n: int, uniforms: np.ndarray) -> DriftState:
+    def states_from_rows(
+        self, rows: np.ndarray, n: int, uniforms: np.ndarray, out: DriftState | None = None
+    ) -> DriftState:
         """The stacked initial states of E episodes given by their vehicle rows.
 
         rows: (E, 14) :func:`vehicle_rows` of concrete episodes of this model's ocean (not
@@ -386,6 +388,8 @@ class DriftModel:
         speeds' then the n headings' (a speed uniform in [a, b] is ``a + (b - a) u``, a
         heading ``2 pi u``: numpy's ``uniform`` to the bit). Each episode's perturbation is
         computed on its own rows, so no value depends on the batch around it.
+        ``out``: a state of E n particles (e.g. :meth:`DriftState.rows` of a larger one) to
+        write instead of allocating one; it is returned.
         """
         E = rows.shape[0]
         a, b = self.scenario.perturbation_speed_ms  # every episode's (same ocean)
@@ -412,18 +416,23 @@ class DriftModel:
         elif derived.any():
             mass = mass.copy()
             mass[derived] = (1.0 + rows[derived, 13]) * self.density(z0[derived]) * volume[derived]
-        return DriftState(
-            position=start.repeat(n, axis=0),
-            velocity=vel0.repeat(n, axis=0),
-            perturbation=pert.reshape(E * n, 2),
-            current=rows[:, 6:8].repeat(n, axis=0),
-            mass=mass.repeat(n),
-            volume=volume.repeat(n),
-            added_mass_coefficient=rows[:, 9].repeat(n),
-            drag_area=(0.5 * rows[:, 10] * rows[:, 11]).repeat(n),
-            resting=rest0.repeat(n),
-            time_s=np.zeros(E * n),
-        )
+        per_episode = {
+            "position": start, "velocity": vel0, "current": rows[:, 6:8], "mass": mass,
+            "volume": volume, "added_mass_coefficient": rows[:, 9],
+            "drag_area": 0.5 * rows[:, 10] * rows[:, 11], "resting": rest0,
+            "time_s": np.zeros(E),
+        }
+        if out is None:
+            fields = {k: v.repeat(n, axis=0) for k, v in per_episode.items()}
+            return DriftState(perturbation=pert.reshape(E * n, 2), **fields)
+        if len(out) != E * n:
+            raise ValueError(f"out: expected {E * n} particles, got {len(out)}")
+        per_episode["perturbation"] = pert
+        for k, v in per_episode.items():
+            target = getattr(out, k).view()
+            target.shape = (E, n) + v.shape[2 if k == "perturbation" else 1 :]  # no copy
+            target[:] = v if k == "perturbation" else v[:, None]
+        return out
 
     def _ocean_names(self) -> tuple[str, ...]:
         names = _OCEAN_FIELDS

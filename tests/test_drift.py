@@ -16,6 +16,7 @@ from subsearch_env.drift import (
     DriftState,
     default_output_times,
     simulate,
+    vehicle_rows,
 )
 from subsearch_env.ocean import BathymetrySeabed, UniformCurrent
 from subsearch_env.scenario import load_scenario
@@ -442,3 +443,20 @@ def test_model_bad_arguments():
         )
     with pytest.raises(ValueError, match="states"):
         DriftState.concatenate([])
+
+
+def test_states_from_rows_writes_into_a_block():
+    s = load_scenario("benchmark")
+    model = DriftModel(s)
+    values = s.episode_values(np.random.default_rng(0).random((3, 9)))
+    rows = vehicle_rows(s, values)
+    u = np.random.default_rng(1).random((3, 10))
+    fresh = model.states_from_rows(rows, 5, u)
+    big = DriftState.concatenate([fresh, fresh])
+    got = model.states_from_rows(rows, 5, u, out=big.rows(15, 30))
+    for name in ("position", "velocity", "perturbation", "current", "mass", "volume",
+                 "added_mass_coefficient", "drag_area", "resting", "time_s"):
+        np.testing.assert_array_equal(getattr(big, name)[15:], getattr(fresh, name))
+        np.testing.assert_array_equal(getattr(got, name), getattr(fresh, name))
+    with pytest.raises(ValueError, match="out: expected 15"):
+        model.states_from_rows(rows, 5, u, out=big.rows(0, 10))
