@@ -33,7 +33,7 @@ import numpy as np
 
 from . import kernels
 from .belief import ParticleBelief, _inverse_counts, _pmf_row, _pmf_rows, poisson_lambda
-from .drift import DriftModel, DriftState
+from .drift import DriftModel
 from .economics import normalised_costs
 from .episodes import Episode, EpisodeBank
 from .grid import MOVES, Grid
@@ -144,6 +144,7 @@ class SearchCore:
             self._unused_rng = np.random.default_rng(0)
             self._ppe = P * T  # particles per environment
             self._filter_dts = self.drift.substeps(s.step_s, s.step_s)  # [t_i]
+            self._transient_dts = self.drift.substeps(s.t0_s)  # 0 -> t0 at drift_dt_s
         else:
             self.survival = np.ones((B, C))  # product of (1 - q) over each cell's looks
             self._forecast = np.zeros((B, len(self._times), 2))
@@ -235,31 +236,27 @@ class SearchCore:
         from t = 0 to t0 (at the scenario's drift_dt_s: the sinking transient happens here).
 
         Each cloud is ``initial_state(P T, belief_rng, scenario=episode)`` of its episode
-        (the same draws from the episode's belief stream), all built and, without
-        stochastic forcing, drifted in one call."""
-        eps = [self.episodes[b] for b in envs.tolist()]
+        (the same draws from the episode's belief stream), written and drifted in place in
+        its environment's block of the filter state."""
         n = self._ppe
-        uniforms = np.empty((len(eps), 2 * n))
-        for i, ep in enumerate(eps):
-            ep.belief_rng.random(out=uniforms[i])
-        clouds = self.drift.states_from_rows(np.stack([ep.vehicle for ep in eps]), n, uniforms)
-        if not self._noisy:  # no stochastic forcing: the generator is never drawn from
-            self.drift.advance(clouds, self.scenario.t0_s, self._unused_rng)
-        else:
-            for i, ep in enumerate(eps):
-                cloud = clouds.take(slice(i * n, (i + 1) * n))
-                self.drift.advance(cloud, self.scenario.t0_s, ep.belief_rng)
-                clouds.put(slice(i * n, (i + 1) * n), cloud)
-        if self.pf is None:
-            first = clouds.take(slice(0, n))
+        if self.pf is None:  # every block is written at its environment's first reset
+            vehicle = self.episodes[int(envs[0])].vehicle
             self.pf = ParticleBelief(
                 self.grid,
-                DriftState.concatenate([first] * self.n_envs),
+                self.drift.states_from_rows(np.tile(vehicle, (self.n_envs, 1)), n,
+                                            np.zeros((self.n_envs, 2 * n))),
                 batch_size=self.n_envs * self.n_targets,
                 resample_threshold=self.scenario.resample_threshold,
             )
-        for i, b in enumerate(envs.tolist()):
-            self.pf.state.put(slice(b * n, (b + 1) * n), clouds.rows(i * n, (i + 1) * n))
+        state, uniforms = self.pf.state, np.empty((1, 2 * n))
+        for b in envs.tolist():
+            ep = self.episodes[b]
+            rng = ep.belief_rng
+            rng.random(out=uniforms[0])
+            cloud = self.drift.states_from_rows(ep.vehicle[None], n, uniforms,
+                                                out=state.rows(b * n, (b + 1) * n))
+            # without stochastic forcing the generator is never drawn from
+            self.drift._run(cloud, self._transient_dts, rng)
         self.pf.positions_changed()
 
     # ------------------------------------------------------------------ helpers
