@@ -392,46 +392,33 @@ class DriftModel:
         write instead of allocating one; it is returned.
         """
         E = rows.shape[0]
-        a, b = self.scenario.perturbation_speed_ms  # every episode's (same ocean)
-        speed = a + (b - a) * uniforms[:, :n]
-        heading = uniforms[:, n : 2 * n] * _TWO_PI
-        pert = np.stack([speed * np.cos(heading), speed * np.sin(heading)], axis=-1)
         z0 = rows[:, 2].copy()
         bottom = np.asarray(
             self.seabed.depth_at(rows[:, 0].copy(), rows[:, 1].copy()), dtype=np.float64
         ).reshape(E)
-        rest0 = z0 <= -bottom
-        start = rows[:, 0:3].copy()
-        vel0 = rows[:, 3:6].copy()
-        if rest0.any():  # a start on or below the seabed rests on it
-            start[rest0, 2] = -bottom[rest0]
-            vel0[rest0] = 0.0
-        volume = rows[:, 8]
         # resolved_mass_kg: mass_kg if set, else (1 + f) rho(z0) V, element by element with
         # the model's density profile (the episodes' own: their ocean fields are equal).
         mass = rows[:, 12]
         derived = np.isnan(mass)
-        if derived.all():
-            mass = (1.0 + rows[:, 13]) * self.density(z0) * volume
-        elif derived.any():
+        if derived.any():
             mass = mass.copy()
-            mass[derived] = (1.0 + rows[derived, 13]) * self.density(z0[derived]) * volume[derived]
-        per_episode = {
-            "position": start, "velocity": vel0, "current": rows[:, 6:8], "mass": mass,
-            "volume": volume, "added_mass_coefficient": rows[:, 9],
-            "drag_area": 0.5 * rows[:, 10] * rows[:, 11], "resting": rest0,
-            "time_s": np.zeros(E),
-        }
+            mass[derived] = (1.0 + rows[derived, 13]) * self.density(z0[derived]) * rows[derived, 8]
         if out is None:
-            fields = {k: v.repeat(n, axis=0) for k, v in per_episode.items()}
-            return DriftState(perturbation=pert.reshape(E * n, 2), **fields)
-        if len(out) != E * n:
+            N = E * n
+            out = DriftState(
+                position=np.empty((N, 3)), velocity=np.empty((N, 3)),
+                perturbation=np.empty((N, 2)), current=np.empty((N, 2)), mass=np.empty(N),
+                volume=np.empty(N), added_mass_coefficient=np.empty(N), drag_area=np.empty(N),
+                resting=np.empty(N, dtype=bool), time_s=np.empty(N),
+            )
+        elif len(out) != E * n:
             raise ValueError(f"out: expected {E * n} particles, got {len(out)}")
-        per_episode["perturbation"] = pert
-        for k, v in per_episode.items():
-            target = getattr(out, k).view()
-            target.shape = (E, n) + v.shape[2 if k == "perturbation" else 1 :]  # no copy
-            target[:] = v if k == "perturbation" else v[:, None]
+        a, b = self.scenario.perturbation_speed_ms  # every episode's (same ocean)
+        _fill_particles(
+            rows, bottom, mass, np.ascontiguousarray(uniforms), n, a, b, out.position,
+            out.velocity, out.perturbation, out.current, out.mass, out.volume,
+            out.added_mass_coefficient, out.drag_area, out.resting.view(np.uint8), out.time_s,
+        )
         return out
 
     def _ocean_names(self) -> tuple[str, ...]:
@@ -654,6 +641,37 @@ def simulate(
             vel[k] = state.velocity
             rest[k] = state.resting
     return Trajectories(times, pos, vel, rest, episode)
+
+
+@njit(cache=True, nogil=True)
+def _fill_particles(  # pragma: no cover
+    rows, bottom, mass, uniforms, n, a, b, pos, vel, pert, cur, m, vol, ca, hcda, resting, time_s
+):
+    """n particles per episode row (DriftModel.states_from_rows): its start (on the seabed,
+    motionless, if at or below ``bottom``), velocity, current, vehicle and mass, and the
+    perturbation speed a + (b - a) u and heading 2 pi u' of its uniforms."""
+    for e in range(rows.shape[0]):
+        r = rows[e]
+        rest = r[2] <= -bottom[e]
+        z = -bottom[e] if rest else r[2]
+        for k in range(n):
+            i = e * n + k
+            speed = a + (b - a) * uniforms[e, k]
+            heading = uniforms[e, n + k] * _TWO_PI
+            pos[i, 0], pos[i, 1], pos[i, 2] = r[0], r[1], z
+            if rest:
+                vel[i, 0], vel[i, 1], vel[i, 2] = 0.0, 0.0, 0.0
+            else:
+                vel[i, 0], vel[i, 1], vel[i, 2] = r[3], r[4], r[5]
+            pert[i, 0] = speed * np.cos(heading)
+            pert[i, 1] = speed * np.sin(heading)
+            cur[i, 0], cur[i, 1] = r[6], r[7]
+            m[i] = mass[e]
+            vol[i] = r[8]
+            ca[i] = r[9]
+            hcda[i] = 0.5 * r[10] * r[11]
+            resting[i] = 1 if rest else 0
+            time_s[i] = 0.0
 
 
 # ---------------------------------------------------------------------------------------
