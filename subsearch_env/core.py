@@ -320,7 +320,7 @@ class SearchCore:
         the fresh clouds' histograms (particles), before any look."""
         if self.particle:
             pos = self.pf.state.position
-            kernels.particle_reset(envs, pos[:, 0], pos[:, 1], self.pf._w, self.n_targets,
+            kernels.particle_reset(envs, pos, self.pf._w, self.n_targets,
                                    self._no_look, self._no_look_factor,
                                    self.scenario.cell_size_m, self.nx, self.ny, self._post,
                                    self._obs_buffer(every_row=False))
@@ -392,7 +392,7 @@ class SearchCore:
         rewards, terminated, truncated, detected, ess = kernels.particle_search_step(
             dest, duration, self.time_s, self.steps, self.sonar_cell, self.track,
             self._targets_xy, self._times, self.target_cell, self.found, self.q, self._draws,
-            s.cell_size_m, self.nx, self.ny, s.horizon_s, pos[:, 0], pos[:, 1], self.pf._w,
+            s.cell_size_m, self.nx, self.ny, s.horizon_s, pos, self.pf._w,
             self._post, self._obs_buffer(every_row=True), s.t0_s, s.detection_reward,
             self.cost_per_step, s.step_s,
             self._expected, self.cost, self.prob_success, self.elapsed, self.n_found,

@@ -190,12 +190,13 @@ def reset_state(  # pragma: no cover
 
 @njit(cache=True, nogil=True)
 def particle_step(  # pragma: no cover
-    x, y, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out
+    pos, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out
 ):
     """Reweight particle filters by this step's looks and histogram them onto the grid.
 
     Args:
-        x, y: (R * P,) particle positions, filter r owning rows r * P .. r * P + P - 1.
+        pos: (R * P, 3) C-contiguous particle positions (x, y, z), filter r owning rows
+            r * P .. r * P + P - 1 (2-D, so the label pass vectorises).
         weights: (R, P) normalised weights, updated in place (times (1 - q) per look at the
             particle's cell, renormalised; a filter left with no weight keeps zeros).
         targets: number of filters per environment (filter r belongs to env r // targets).
@@ -213,14 +214,14 @@ def particle_step(  # pragma: no cover
     ess = np.zeros(n_rows)
     scratch = np.empty((2, n_part))
     for r in range(n_rows):
-        swept[r], ess[r] = _particle_row(r, x, y, weights, targets, dest, factor, cell_size,
+        swept[r], ess[r] = _particle_row(r, pos, weights, targets, dest, factor, cell_size,
                                          nx, ny, belief_out, obs_out, scratch)
     return swept, ess
 
 
 @njit(cache=True, nogil=True, parallel=True)
 def particle_step_threads(  # pragma: no cover
-    x, y, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out
+    pos, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out
 ):
     """:func:`particle_step` with the filters shared among the cores (for batches)."""
     n_rows, n_part = weights.shape
@@ -228,14 +229,14 @@ def particle_step_threads(  # pragma: no cover
     ess = np.zeros(n_rows)
     for r in prange(n_rows):
         scratch = np.empty((2, n_part))
-        swept[r], ess[r] = _particle_row(r, x, y, weights, targets, dest, factor, cell_size,
+        swept[r], ess[r] = _particle_row(r, pos, weights, targets, dest, factor, cell_size,
                                          nx, ny, belief_out, obs_out, scratch)
     return swept, ess
 
 
 @njit(cache=True, nogil=True)
 def particle_reset(  # pragma: no cover
-    envs, x, y, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out
+    envs, pos, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out
 ):
     """The first belief of the fresh clouds of ``envs``: equal weights and their
     histograms (:func:`particle_step`'s per-filter body with ``factor`` all ones)."""
@@ -244,13 +245,13 @@ def particle_reset(  # pragma: no cover
     for b in envs:
         for r in range(b * targets, (b + 1) * targets):
             weights[r, :] = 1.0 / n_part
-            _particle_row(r, x, y, weights, targets, dest, factor, cell_size, nx, ny,
+            _particle_row(r, pos, weights, targets, dest, factor, cell_size, nx, ny,
                           belief_out, obs_out, scratch)
 
 
 @njit(cache=True, nogil=True)
 def _particle_row(  # pragma: no cover
-    r, x, y, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out, scratch
+    r, pos, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out, scratch
 ):
     """Filter r of :func:`particle_step`: (swept, ess). ``scratch``: (2, n) float64.
 
@@ -262,8 +263,11 @@ def _particle_row(  # pragma: no cover
     base = r * n_part
     labels, fac = scratch[0], scratch[1]  # labels as floats: -1 off the grid
     width, height = nx * cell_size, ny * cell_size
+    flat = pos.reshape(pos.size)  # (x, y, z) triples: unsigned flat indices vectorise
+    b3 = np.uint64(3 * base)
     for p in range(n_part):  # eq 1 labels, as _label, without branches
-        xv, yv = x[base + p], y[base + p]
+        i = b3 + np.uint64(3) * np.uint64(p)
+        xv, yv = flat[i], flat[i + np.uint64(1)]
         inside = (xv >= 0.0) & (yv >= 0.0) & (xv <= width) & (yv <= height)
         ix = min(np.floor(xv / cell_size), nx - 1.0)
         iy = min(np.floor(yv / cell_size), ny - 1.0)
@@ -457,7 +461,7 @@ def poisson_search_step(  # pragma: no cover
 @njit(cache=True, nogil=True)
 def particle_search_step(  # pragma: no cover
     dest, duration, clock, steps, sonar_cell, track, targets_xy, times, target_cell, found, q,
-    draws, cell_size, nx, ny, horizon_s, px, py, weights, belief_out, obs_out, t0, detection_reward,
+    draws, cell_size, nx, ny, horizon_s, pos, weights, belief_out, obs_out, t0, detection_reward,
     cost_per_step, step_s, expected, cost, prob_success, elapsed, n_found, threaded,
 ):
     """One step with the particle belief (the clouds already drifted to the new time):
@@ -471,10 +475,10 @@ def particle_search_step(  # pragma: no cover
     )
     n_tgt = found.shape[1]
     if threaded:
-        swept, ess = particle_step_threads(px, py, weights, n_tgt, dest, factor, cell_size, nx,
+        swept, ess = particle_step_threads(pos, weights, n_tgt, dest, factor, cell_size, nx,
                                            ny, belief_out, obs_out)
     else:
-        swept, ess = particle_step(px, py, weights, n_tgt, dest, factor, cell_size, nx, ny,
+        swept, ess = particle_step(pos, weights, n_tgt, dest, factor, cell_size, nx, ny,
                                    belief_out, obs_out)
     rewards, terminated, truncated = settle_step(
         swept.reshape(-1, n_tgt), alive, detected, duration, clock, t0, horizon_s,
