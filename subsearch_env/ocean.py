@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, ClassVar, Protocol, runtime_checkable
 
 import gsw
 import numpy as np
+from numba import njit, prange
 from scipy.optimize import brentq
 
 if TYPE_CHECKING:
@@ -281,6 +282,9 @@ class BathymetrySeabed(Seabed):
     ``allow_land=True`` admits negative depths (land: height above sea level, as read from
     GEBCO): the bilinear depth is then clipped at 0, so the coastline is the zero crossing
     and a particle that drifts onto land strands at the surface.
+
+    :meth:`depth_at` is compiled (numba; shared among the cores for many points) and gives
+    bit-for-bit the result of the numpy formulation kept as ``_depth_at_numpy``.
     """
 
     is_flat: ClassVar[bool] = False
@@ -331,6 +335,24 @@ class BathymetrySeabed(Seabed):
         return float(self.depth_grid_m.max())
 
     def depth_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        xb = np.asarray(x, dtype=float)
+        yb = np.asarray(y, dtype=float)
+        shape = xb.shape
+        xf, yf = xb, yb
+        if xb.ndim != 1 or xb.shape != yb.shape:  # (the drift kernel's call: two columns)
+            xb, yb = np.broadcast_arrays(xb, yb)
+            shape = xb.shape
+            xf, yf = xb.flatten(), yb.flatten()  # (copies: no broadcast views to numba)
+        out = np.empty(xf.size)
+        ny, nx = self.depth_grid_m.shape
+        kernel = _bilinear_parallel if xf.size >= _BILINEAR_PARALLEL_MIN else _bilinear_serial
+        kernel(xf, yf, self._flat_depth, nx, ny, self._x0, self._dx, self._y0, self._dy,
+               self._has_land, out)
+        return out.reshape(shape)
+
+    def _depth_at_numpy(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """:meth:`depth_at` in numpy: the reference the compiled code reproduces exactly
+        (tests compare the two)."""
         ny, nx = self.depth_grid_m.shape
         xb, yb = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
         shape = xb.shape
@@ -369,6 +391,70 @@ class BathymetrySeabed(Seabed):
 
     def __repr__(self) -> str:
         return f"BathymetrySeabed(shape={self.depth_grid_m.shape}, max_depth_m={self.max_depth_m})"
+
+
+# bilinear seabed depth, compiled (the arithmetic of BathymetrySeabed._depth_at_numpy), by
+# blocks of points in two loops: cell and weights into scratch rows, then the blend (~15%
+# faster than one loop: the out-of-order core overlaps more points)
+_BILINEAR_BLOCK = 512
+_BILINEAR_TASK = 2 * _BILINEAR_BLOCK
+"""Points per parallel task."""
+_BILINEAR_PARALLEL_MIN = 4 * _BILINEAR_TASK
+"""Points from which the bilinear look-up is shared among the cores (fewer: one thread)."""
+_u = np.uint64
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _bilinear_rows(lo, hi, x, y, d, nx, ny, x0, dx, y0, dy, has_land, out):  # pragma: no cover
+    """out[p] <- the depth at (x[p], y[p]), p in [lo, hi): fractional node f = (c - c0) / step
+    clipped to the grid, lower node min(floor f, n - 2), two lerps in x then one in y
+    (a + w (b - a)); clipped at 0 if ``has_land``. NaN coordinates give NaN."""
+    cell = np.empty(_BILINEAR_BLOCK, dtype=np.uint64)
+    wx = np.empty(_BILINEAR_BLOCK)
+    wy = np.empty(_BILINEAR_BLOCK)
+    row = _u(nx)
+    one = _u(1)
+    for start in range(lo, hi, _BILINEAR_BLOCK):
+        cnt = min(_BILINEAR_BLOCK, hi - start)
+        for j in range(cnt):
+            fx = (x[start + j] - x0) / dx
+            fx = 0.0 if fx < 0.0 else fx  # (NaN stays NaN)
+            fx = nx - 1.0 if fx > nx - 1.0 else fx
+            fy = (y[start + j] - y0) / dy
+            fy = 0.0 if fy < 0.0 else fy
+            fy = ny - 1.0 if fy > ny - 1.0 else fy
+            i = min(int(fx), nx - 2) if fx >= 0.0 else 0
+            k = min(int(fy), ny - 2) if fy >= 0.0 else 0
+            wx[j] = fx - i
+            wy[j] = fy - k
+            cell[j] = _u(k * nx + i)
+        for j in range(cnt):
+            k = cell[j]
+            south = d[k]
+            south += (d[k + one] - south) * wx[j]
+            north = d[k + row]
+            north += (d[k + row + one] - north) * wx[j]
+            south += (north - south) * wy[j]
+            if has_land and south < 0.0:
+                south = 0.0
+            out[start + j] = south
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _bilinear_serial(x, y, d, nx, ny, x0, dx, y0, dy, has_land, out):  # pragma: no cover
+    """Bilinear depth at every point (_bilinear_rows), on one thread."""
+    _bilinear_rows(0, x.size, x, y, d, nx, ny, x0, dx, y0, dy, has_land, out)
+
+
+@njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+def _bilinear_parallel(x, y, d, nx, ny, x0, dx, y0, dy, has_land, out):  # pragma: no cover
+    """Bilinear depth at every point, tasks of points shared among the cores (each point
+    is independent: the result does not depend on the split)."""
+    n = x.size
+    for task in prange((n + _BILINEAR_TASK - 1) // _BILINEAR_TASK):
+        lo = task * _BILINEAR_TASK
+        _bilinear_rows(lo, min(lo + _BILINEAR_TASK, n), x, y, d, nx, ny, x0, dx, y0, dy,
+                       has_land, out)
 
 
 # ---------------------------------------------------------------------------------------

@@ -117,6 +117,30 @@ def test_bathymetry_bilinear():
     np.testing.assert_allclose(plane.depth_at(px, py), 2000.0 + 0.3 * px - 0.7 * py)
 
 
+@pytest.mark.parametrize("n", [1, 50, 20_000])  # one thread, and shared among the cores
+@pytest.mark.parametrize("land", [False, True])
+def test_compiled_bathymetry_equals_the_numpy_code_bit_for_bit(n, land):
+    rng = np.random.default_rng(n)
+    x = np.linspace(-100.0, 1100.0, 13)
+    y = np.linspace(0.0, 500.0, 6)
+    dep = rng.uniform(-300.0 if land else 10.0, 3000.0, (y.size, x.size))
+    dep[0, 0] = 10.0
+    sb = BathymetrySeabed(dep, x, y, allow_land=land)
+    px = rng.uniform(-500.0, 1500.0, n)
+    py = rng.uniform(-100.0, 600.0, n)
+    k = max(1, n // 4)  # on the nodes
+    px[:k] = rng.choice(x, k)
+    py[:k] = rng.choice(y, k)
+    cols = np.column_stack([px, np.zeros(n), py])  # strided columns, as the drift passes
+    for a, b in ((px, py), (cols[:, 0], cols[:, 2]), (px[:1], py), (px[0], py[0]),
+                 (px.reshape(-1, 1), py[:3]), (list(px[:3]), py[:3].astype(np.float32))):
+        got = sb.depth_at(a, b)
+        ref = sb._depth_at_numpy(a, b)
+        assert got.shape == ref.shape
+        np.testing.assert_array_equal(got, ref)
+    assert sb.depth_at(px[:0], py[:0]).shape == (0,)
+
+
 def test_uniform_current():
     c = UniformCurrent(0.1, -0.2)
     assert isinstance(c, Current) and c.is_uniform
