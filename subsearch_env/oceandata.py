@@ -97,6 +97,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numba import njit, prange
 
 from .ocean import MAX_TABLE_DEPTH_M, BathymetrySeabed, DensityProfile
 from .scenario import parse_utc
@@ -254,6 +255,274 @@ class _Axis:
         return i, w
 
 
+# ---------------------------------------------------------------------------------------
+# compiled interpolation (the same arithmetic as _Axis.locate and GriddedCurrent._blend)
+# ---------------------------------------------------------------------------------------
+# Blocks of particles, two loops each: the lower node and weight along each axis (the
+# corner's flat index and the weights into scratch rows), then the pairwise blends. (Two
+# short loops run 1.2x (3-D) to 1.5x (4-D) faster than one long one: the out-of-order core
+# overlaps more particles.) An axis that is off (a single node, or time in the
+# blended-slab case) has offset 0 and weight -0.0: a + (a - a) (-0.0) is exactly a (signed
+# zeros included), so skipping it, as GriddedCurrent._blend does, needs no branch.
+# Irregular axes whose look-up table would be too big (bisection) are located for the
+# block by a separate call first. The kind of each axis is tested in the loop body
+# itself: an array passed into an inlined helper that branches on it costs numba
+# reference-count updates, ~50 ns a particle.
+_OFF, _UNIFORM, _TABLE, _SEARCH = 0, 1, 2, 3  # axis kinds
+_KIND, _N, _M, _STRIDE = 0, 1, 2, 3  # int64 columns of the axis rows (x, y, depth, time)
+_C0, _INV = 0, 1  # float64 columns: first node, 1 / step (uniform) or 1 / h (table)
+_IBLOCK = 256
+"""Particles per block of the interpolation (its scratch rows stay in the L1 cache)."""
+_ITASK = 4 * _IBLOCK
+"""Particles per parallel task."""
+_PARALLEL_MIN = 4 * _ITASK
+"""Particles from which the tasks are shared among the cores (fewer: one thread)."""
+_u = np.uint64
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _locate_uniform(c, kind, c0, inv, n):  # pragma: no cover
+    """(i, w) on a uniform axis, as _Axis.locate: f = (c - c0) / step clipped to
+    [0, n - 1], i = min(floor f, n - 2), w = f - i (NaN stays NaN, at node 0); (0, -0.0)
+    on an axis that is off."""
+    if kind == _OFF:
+        return 0, -0.0
+    f = (c - c0) * inv
+    f = 0.0 if f < 0.0 else f
+    f = n - 1.0 if f > n - 1.0 else f
+    i = min(int(f), n - 2) if f >= 0.0 else 0  # (f >= 0 is false for NaN)
+    return i, f - i
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _locate_table(c, c0, inv_h, n, m, table, lower, upper, inv_spacing):  # pragma: no cover
+    """(i, w) on an irregular axis, as _Axis.locate: the node at or below the start of the
+    fine cell (table), one comparison with the next node, w = (c - c_i) / (c_i+1 - c_i)
+    clipped to [0, 1]."""
+    q = (c - c0) * inv_h
+    q = 0.0 if q < 0.0 else q
+    q = m - 1.0 if q > m - 1.0 else q
+    i = table[_u(int(q)) if q >= 0.0 else _u(0)]
+    i += 1 if c >= upper[_u(i)] else 0
+    i = min(i, n - 2)
+    w = (c - lower[_u(i)]) * inv_spacing[_u(i)]
+    w = 0.0 if w < 0.0 else w
+    return i, 1.0 if w > 1.0 else w
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _locate_search(src, col, sign, lo, hi, coords, nodes, weights):  # pragma: no cover
+    """nodes[j], weights[j] <- (i, w) of the coordinate sign * src[lo + j, col], j < hi - lo,
+    on an irregular axis by bisection, with np.interp(c, coords, arange(n))'s arithmetic
+    (f = (1 / (c[j+1] - c[j])) (c - c[j]) + j; then i = min(floor f, n - 2), w = f - i), as
+    _Axis.locate without a table."""
+    n = coords.size
+    for j in range(hi - lo):
+        c = sign * src[lo + j, col]
+        if c != c:
+            f = c
+        elif c <= coords[0]:
+            f = 0.0
+        elif c >= coords[n - 1]:
+            f = n - 1.0
+        else:
+            below = 0  # coords[below] < c < coords[above]
+            above = n - 1
+            while above - below > 1:
+                mid = (below + above) >> 1
+                if coords[mid] <= c:
+                    below = mid
+                else:
+                    above = mid
+            if coords[below] == c:
+                f = float(below)
+            else:
+                slope = (float(below + 1) - float(below)) / (coords[below + 1] - coords[below])
+                f = slope * (c - coords[below]) + float(below)
+        i = min(int(f), n - 2) if f >= 0.0 else 0
+        nodes[j] = i
+        weights[j] = f - i
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _trilinear(F, b, dx, dy, dz, wx, wy, wz):  # pragma: no cover
+    """(u, v) blended from the 8 nodes F[b + {0, dx} + {0, dy} + {0, dz}] (interleaved u, v;
+    uint64 offsets), pairwise a + (b - a) w: x first, then y, then depth."""
+    o = _u(1)
+    u0 = F[b]
+    u0 += (F[b + dx] - u0) * wx
+    v0 = F[b + o]
+    v0 += (F[b + dx + o] - v0) * wx
+    u1 = F[b + dy]
+    u1 += (F[b + dy + dx] - u1) * wx
+    v1 = F[b + dy + o]
+    v1 += (F[b + dy + dx + o] - v1) * wx
+    u0 += (u1 - u0) * wy
+    v0 += (v1 - v0) * wy
+    b += dz
+    u2 = F[b]
+    u2 += (F[b + dx] - u2) * wx
+    v2 = F[b + o]
+    v2 += (F[b + dx + o] - v2) * wx
+    u3 = F[b + dy]
+    u3 += (F[b + dy + dx] - u3) * wx
+    v3 = F[b + dy + o]
+    v3 += (F[b + dy + dx + o] - v3) * wx
+    u2 += (u3 - u2) * wy
+    v2 += (v3 - v2) * wy
+    return u0 + (u2 - u0) * wz, v0 + (v2 - v0) * wz
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _velocity_rows(lo, hi, pos, times, F, AI, AF, z_table, z_lower, z_upper, z_inv,
+                   z_coords, t_table, t_lower, t_upper, t_inv, t_coords, with_time,
+                   out):  # pragma: no cover
+    """out[p] <- the field at the particles p in [lo, hi), by blocks of _IBLOCK: the nodes
+    and weights along x, y, depth and, if ``with_time``, time (times[p, 0]), then the
+    blends in the order of GriddedCurrent._blend (x first, time last)."""
+    kx, ky, kz, kt = AI[0, _KIND], AI[1, _KIND], AI[2, _KIND], AI[3, _KIND]
+    if not with_time:
+        kt = _OFF
+    nx, ny, nz, nt = AI[0, _N], AI[1, _N], AI[2, _N], AI[3, _N]
+    mz, mt = AI[2, _M], AI[3, _M]
+    x0, y0, z0, t0 = AF[0, _C0], AF[1, _C0], AF[2, _C0], AF[3, _C0]
+    inv_x, inv_y, inv_z, inv_t = AF[0, _INV], AF[1, _INV], AF[2, _INV], AF[3, _INV]
+    sy, sz, st = AI[1, _STRIDE], AI[2, _STRIDE], AI[3, _STRIDE]
+    dx = _u(2 if kx != _OFF else 0)  # offsets of the upper node in the interleaved array
+    dy = _u(2 * sy if ky != _OFF else 0)
+    dz = _u(2 * sz if kz != _OFF else 0)
+    dt = _u(2 * st)
+    corner = np.empty(_IBLOCK, dtype=np.uint64)  # flat index of the lower corner
+    wx = np.empty(_IBLOCK)
+    wy = np.empty(_IBLOCK)
+    wz = np.empty(_IBLOCK)
+    wt = np.empty(_IBLOCK)
+    nodes = np.empty((2, _IBLOCK), dtype=np.int64)  # (bisection: depth, time)
+    weights = np.empty((2, _IBLOCK))
+    for start in range(lo, hi, _IBLOCK):
+        cnt = min(_IBLOCK, hi - start)
+        if kz == _SEARCH:
+            _locate_search(pos, 2, -1.0, start, start + cnt, z_coords, nodes[0], weights[0])
+        if kt == _SEARCH:
+            _locate_search(times, 0, 1.0, start, start + cnt, t_coords, nodes[1], weights[1])
+        for j in range(cnt):
+            p = start + j
+            i, wx[j] = _locate_uniform(pos[p, 0], kx, x0, inv_x, nx)
+            k, wy[j] = _locate_uniform(pos[p, 1], ky, y0, inv_y, ny)
+            c = -pos[p, 2]
+            if kz == _TABLE:
+                m, w = _locate_table(c, z0, inv_z, nz, mz, z_table, z_lower, z_upper, z_inv)
+            elif kz == _SEARCH:
+                m, w = nodes[0, j], weights[0, j]
+            else:
+                m, w = _locate_uniform(c, kz, z0, inv_z, nz)
+            wz[j] = w
+            c = times[p if with_time else 0, 0]
+            if kt == _TABLE:
+                q, w = _locate_table(c, t0, inv_t, nt, mt, t_table, t_lower, t_upper, t_inv)
+            elif kt == _SEARCH:
+                q, w = nodes[1, j], weights[1, j]
+            else:
+                q, w = _locate_uniform(c, kt, t0, inv_t, nt)
+            wt[j] = w
+            corner[j] = _u(2 * (i + k * sy + m * sz + q * st))
+        if with_time:
+            for j in range(cnt):
+                u, v = _trilinear(F, corner[j], dx, dy, dz, wx[j], wy[j], wz[j])
+                u1, v1 = _trilinear(F, corner[j] + dt, dx, dy, dz, wx[j], wy[j], wz[j])
+                out[start + j, 0] = u + (u1 - u) * wt[j]
+                out[start + j, 1] = v + (v1 - v) * wt[j]
+        else:
+            for j in range(cnt):
+                out[start + j, 0], out[start + j, 1] = _trilinear(F, corner[j], dx, dy, dz,
+                                                                  wx[j], wy[j], wz[j])
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _velocity_serial(pos, times, F, AI, AF, z_table, z_lower, z_upper, z_inv, z_coords,
+                     t_table, t_lower, t_upper, t_inv, t_coords, with_time,
+                     out):  # pragma: no cover
+    """The interpolated field at every particle (_velocity_rows), on one thread."""
+    _velocity_rows(0, pos.shape[0], pos, times, F, AI, AF, z_table, z_lower, z_upper, z_inv,
+                   z_coords, t_table, t_lower, t_upper, t_inv, t_coords, with_time, out)
+
+
+@njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+def _velocity_parallel(pos, times, F, AI, AF, z_table, z_lower, z_upper, z_inv, z_coords,
+                       t_table, t_lower, t_upper, t_inv, t_coords, with_time,
+                       out):  # pragma: no cover
+    """The interpolated field at every particle, tasks of _ITASK particles shared among
+    the cores (each particle is independent: the result does not depend on the split)."""
+    n = pos.shape[0]
+    for task in prange((n + _ITASK - 1) // _ITASK):
+        lo = task * _ITASK
+        _velocity_rows(lo, min(lo + _ITASK, n), pos, times, F, AI, AF, z_table, z_lower,
+                       z_upper, z_inv, z_coords, t_table, t_lower, t_upper, t_inv, t_coords,
+                       with_time, out)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _slab_kernel(t, AI, AF, z_table, z_lower, z_upper, z_inv, z_coords, t_table, t_lower,
+                 t_upper, t_inv, t_coords, G, out):  # pragma: no cover
+    """out <- the field at time t blended from the two time slices of G (nt, 2 size) that
+    bracket it, as GriddedCurrent._slab_numpy does: lo + (hi - lo) w, the product of the
+    complex numpy code (hi - lo) * (w + 0j) written out ((re w - im 0), (re 0 + im w))."""
+    kt = AI[3, _KIND]
+    if kt == _TABLE:
+        q, w = _locate_table(t, AF[3, _C0], AF[3, _INV], AI[3, _N], AI[3, _M], t_table,
+                             t_lower, t_upper, t_inv)
+    elif kt == _SEARCH:
+        nodes = np.empty((1, 1), dtype=np.int64)
+        weights = np.empty((1, 1))
+        _locate_search(np.full((1, 1), t), 0, 1.0, 0, 1, t_coords, nodes[0], weights[0])
+        q, w = nodes[0, 0], weights[0, 0]
+    else:
+        q, w = _locate_uniform(t, kt, AF[3, _C0], AF[3, _INV], AI[3, _N])
+    lo = G[q]
+    hi = G[q + 1]
+    for k in range(out.size // 2):
+        re = hi[2 * k] - lo[2 * k]
+        im = hi[2 * k + 1] - lo[2 * k + 1]
+        out[2 * k] = (re * w - im * 0.0) + lo[2 * k]
+        out[2 * k + 1] = (re * 0.0 + im * w) + lo[2 * k + 1]
+
+
+_NO_TIMES = np.zeros((1, 1))  # stand-ins for unused kernel arguments
+_NO_TABLE = np.zeros(1, dtype=np.intp)
+_NO_ROW = np.zeros(1)
+
+
+def _kernel_axes(axes: list[_Axis | None]) -> tuple[np.ndarray, ...]:
+    """The compiled interpolation's description of the axes x, y, depth, time (None: off):
+    int64 rows (kind, n, m, stride), float64 rows (c0, 1/step or 1/h), and for depth and
+    time the look-up table, the rows (lower, upper, 1/spacing) and the node coordinates."""
+    ai = np.zeros((4, 4), dtype=np.int64)
+    af = np.zeros((4, 2))
+    extra: list[np.ndarray] = []
+    for r, a in enumerate(axes):
+        table, coords = _NO_TABLE, _NO_ROW
+        rows = [_NO_ROW, _NO_ROW, _NO_ROW]
+        if a is not None and a.n > 1:
+            ai[r, _N], ai[r, _STRIDE] = a.n, a.stride
+            coords = np.ascontiguousarray(a.coords, dtype=np.float64)
+            if a.uniform:
+                ai[r, _KIND] = _UNIFORM
+                af[r] = a.c0, a.inv_step
+            elif a.table is not None:
+                ai[r, _KIND], ai[r, _M] = _TABLE, a.m
+                af[r] = a.c0, a.inv_h
+                table = np.ascontiguousarray(a.table, dtype=np.intp)
+                rows = [np.ascontiguousarray(v, dtype=np.float64)
+                        for v in (a.lower, a.upper, a.inv_spacing)]
+            else:
+                ai[r, _KIND] = _SEARCH
+        if r >= 2:
+            extra += [table, *rows, coords]
+    assert ai[0, _KIND] != _TABLE and ai[0, _KIND] != _SEARCH  # x, y: uniform (checked)
+    assert ai[1, _KIND] != _TABLE and ai[1, _KIND] != _SEARCH
+    return (ai, af, *extra)
+
+
 class _Buffers:
     """Scratch arrays of one particle count, reused across calls (kept small in cache)."""
 
@@ -287,18 +556,20 @@ class GriddedCurrent:
     land:
         Optional (ny, nx) boolean mask of land nodes (informational; the reader sets it).
 
-    ``velocity(positions, t)`` interpolates multilinearly: the lower node and weight along
-    each axis come from index arithmetic (a look-up table for irregular depth/time axes),
-    the 2^k corner values (stored as u + i v, so one ``np.take`` fetches both components) are
-    blended pairwise (``a + w (b - a)``, so a uniform field is reproduced exactly).
-    Positions beyond the horizontal grid or the depth range see the nearest edge value; a
-    time outside
-    ``time_s`` raises ``ValueError``. When every particle has the same time (the usual case),
-    the two bracketing time slices are blended once on the grid and the interpolation is
-    spatial only. ``is_uniform`` is true when every node holds the same velocity, which lets
-    the drift kernel fold the field into the mean current once (nothing depends on time
-    then, so no time is checked). Scratch buffers are reused between calls: one instance
-    must not be called from several threads at once (processes are fine).
+    ``velocity(positions, t)`` interpolates multilinearly, compiled (numba; shared among
+    the cores from a few thousand particles): the lower node and weight along each axis
+    come from index arithmetic (a look-up table for irregular depth/time axes), the 2^k
+    corner values (stored as interleaved u, v pairs) are blended pairwise (``a + w (b - a)``,
+    x first, time last, so a uniform field is reproduced exactly). The result is
+    bit-for-bit that of the numpy formulation kept as ``_velocity_numpy`` (the tests
+    compare them). Positions beyond the horizontal grid or the depth range see the
+    nearest edge value; a time outside ``time_s`` raises ``ValueError``. When every
+    particle has the same time (the usual case), the two bracketing time slices are blended
+    once on the grid and the interpolation is spatial only. ``is_uniform`` is true when
+    every node holds the same velocity, which lets the drift kernel fold the field into the
+    mean current once (nothing depends on time then, so no time is checked). The blended
+    slice is cached on the instance: one instance must not be called from several threads
+    at once (processes are fine).
     """
 
     def __init__(
@@ -368,6 +639,11 @@ class GriddedCurrent:
         self._slab_size = nz * ny * nx
         self._slab_key: float | None = None
         self._slab: np.ndarray | None = None
+        # the compiled interpolation's view of the same grid and axes
+        self._fgrid = self._cflat.view(np.float64)  # interleaved (u, v)
+        self._tgrid = self._fgrid.reshape(nt, -1)  # (time, interleaved slice)
+        self._kernel_axes = _kernel_axes([a if a in self._space else None
+                                          for a in (self._x, self._y, self._z)] + [self._t])
 
     # ------------------------------------------------------------------------------------
     @property
@@ -377,6 +653,41 @@ class GriddedCurrent:
 
     def velocity(self, positions: np.ndarray, t: float | np.ndarray) -> np.ndarray:
         """(n, 2) velocities (u east, v north) [m/s] at positions (n, 3) and time(s) t [s]."""
+        pos = np.asarray(positions)
+        if pos.ndim != 2 or pos.shape[1] < 3:  # (odd shapes: the numpy code's behaviour)
+            return self._velocity_numpy(pos, t)
+        n = pos.shape[0]
+        out = np.empty((n, 2))
+        if self.is_uniform or n == 0:
+            out[:, 0] = self._cflat[0].real
+            out[:, 1] = self._cflat[0].imag
+            return out
+        if pos.dtype != np.float64:
+            pos = pos.astype(np.float64)
+        grid = self._fgrid
+        times = _NO_TIMES
+        with_time = False
+        if self._t is not None:
+            tt = np.asarray(t, dtype=float)
+            if tt.ndim == 0:
+                t_lo = t_hi = float(tt)
+            elif tt.shape == (n,):
+                t_lo, t_hi = tt.min(), tt.max()
+            else:  # (a time array of another shape: broadcast by the numpy code)
+                return self._velocity_numpy(pos, t)
+            self._check_time(t_lo, t_hi)
+            if t_lo == t_hi and self._slab_size <= 20 * n:
+                grid = self._slab_at(t_lo).view(np.float64)
+            else:
+                times = (tt if tt.ndim == 1 else np.full(n, t_lo)).reshape(n, 1)
+                with_time = True
+        kernel = _velocity_parallel if n >= _PARALLEL_MIN else _velocity_serial
+        kernel(pos, times, grid, *self._kernel_axes, with_time, out)
+        return out
+
+    def _velocity_numpy(self, positions: np.ndarray, t: float | np.ndarray) -> np.ndarray:
+        """:meth:`velocity` in numpy: the reference the compiled code reproduces exactly
+        (same weights, same blends in the same order; tests compare the two)."""
         pos = np.asarray(positions)
         n = pos.shape[0]
         out = np.empty((n, 2))
@@ -403,7 +714,7 @@ class GriddedCurrent:
             t_lo, t_hi = (float(tt), float(tt)) if tt.ndim == 0 else (tt.min(), tt.max())
             self._check_time(t_lo, t_hi)
             if t_lo == t_hi and self._slab_size <= 20 * n:
-                flat = self._slab_at(t_lo)
+                flat = self._slab_numpy(t_lo)
             else:
                 i, w = self._t.locate(np.broadcast_to(tt, (n,)))
                 i *= self._t.stride
@@ -454,16 +765,23 @@ class GriddedCurrent:
 
     def _slab_at(self, t: float) -> np.ndarray:
         """The (nz*ny*nx,) complex field at time t, blended from its two time slices
-        (cached for the last t)."""
+        (compiled; cached for the last t)."""
         if self._slab_key != t:
-            i, w = self._t.locate(np.array([t]))
-            lo, hi = self._cgrid[int(i[0])], self._cgrid[int(i[0]) + 1]  # (nz, ny, nx)
-            slab = hi - lo
-            slab *= float(w[0])
-            slab += lo
-            self._slab = slab.reshape(-1)
+            slab = np.empty(self._slab_size, dtype=np.complex128)
+            _slab_kernel(float(t), *self._kernel_axes, self._tgrid, slab.view(np.float64))
+            slab.flags.writeable = False
+            self._slab = slab
             self._slab_key = t
         return self._slab
+
+    def _slab_numpy(self, t: float) -> np.ndarray:
+        """:meth:`_slab_at` in numpy, not cached (the reference of ``_velocity_numpy``)."""
+        i, w = self._t.locate(np.array([t]))
+        lo, hi = self._cgrid[int(i[0])], self._cgrid[int(i[0]) + 1]  # (nz, ny, nx)
+        slab = hi - lo
+        slab *= float(w[0])
+        slab += lo
+        return slab.reshape(-1)
 
     # ------------------------------------------------------------------------------------
     def check_covers(self, scenario: Scenario, label: str = "current_file") -> None:

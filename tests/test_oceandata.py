@@ -184,6 +184,86 @@ def test_irregular_axis_lookup_matches_np_interp(levels):
                                atol=1e-9)
 
 
+def _axes_cases():
+    """(label, x, y, depth, time) grids exercising every kind of axis of the compiled
+    interpolation: uniform, irregular with a look-up table, irregular by bisection (a
+    table would be too big), a single node (off), absent."""
+    x = np.linspace(0.0, 1000.0, 5)
+    y = np.linspace(-200.0, 800.0, 4)
+    table_z = np.array([1.0, 5.0, 30.0, 100.0, 400.0])
+    search_z = np.array([0.0, 1e-4, 30.0, 400.0])
+    table_t = np.array([0.0, 100.0, 350.0])
+    search_t = np.array([0.0, 1e-4, 200.0, 350.0])
+    return [
+        ("4d irregular", x, y, table_z, table_t),
+        ("4d uniform", x, y, np.linspace(0.0, 400.0, 5), np.linspace(0.0, 350.0, 8)),
+        ("4d bisection", x, y, search_z, search_t),
+        ("depth only", x, y, table_z, None),
+        ("time only", x, y, None, table_t),
+        ("2d", x, y, None, None),
+        ("one x node", np.array([500.0]), y, search_z, table_t),
+        ("one y node", x, np.array([0.0]), table_z, None),
+    ]
+
+
+@pytest.mark.parametrize("n", [1, 37, 6000])  # one thread, and shared among the cores
+@pytest.mark.parametrize("case", _axes_cases(), ids=lambda c: c[0])
+def test_compiled_interpolation_equals_the_numpy_code_bit_for_bit(case, n):
+    _, x, y, z, t = case
+    rng = np.random.default_rng(len(x) + n)
+    shape = (() if t is None else (t.size,)) + (() if z is None else (z.size,))
+    u, v = rng.normal(size=(2, *shape, y.size, x.size))
+    u[..., 0, 0] = -0.0  # signed zeros survive an axis that is off
+    g = GriddedCurrent(u, v, x, y, z, t)
+    zs = np.array([1.0, 400.0]) if z is None else z
+    pos = np.column_stack([rng.uniform(-300.0, 1300.0, n), rng.uniform(-400.0, 1000.0, n),
+                           -rng.uniform(-20.0, 500.0, n)])
+    k = max(1, n // 4)  # exactly on nodes, and just beside them
+    pos[:k, 0] = rng.choice(x, k)
+    pos[:k, 1] = rng.choice(y, k)
+    pos[:k, 2] = -np.nextafter(rng.choice(zs, k), rng.choice([-np.inf, np.inf], k))
+    pos[0] = x[0], y[0], -zs[0]
+    t_span = (0.0, 350.0) if t is None else (t[0], t[-1])
+    tt = rng.uniform(*t_span, n)
+    if t is not None:
+        tt[:k] = rng.choice(t, k)
+    for when in (tt, float(tt[-1]), np.full(n, tt[-1]), t_span[0], t_span[1]):
+        got = g.velocity(pos, when)
+        np.testing.assert_array_equal(got, g._velocity_numpy(pos, when), strict=True)
+        assert np.array_equal(np.signbit(got), np.signbit(g._velocity_numpy(pos, when)))
+    # other layouts and dtypes of the positions
+    np.testing.assert_array_equal(g.velocity(pos[::-1], tt[::-1]), g.velocity(pos, tt)[::-1])
+    wide = np.column_stack([pos, np.zeros(n)])
+    np.testing.assert_array_equal(g.velocity(wide, tt), g.velocity(pos, tt))
+    ints = np.rint(pos).astype(np.int64)
+    np.testing.assert_array_equal(g.velocity(ints, tt), g._velocity_numpy(ints, tt))
+    assert g.velocity(pos[:0], tt[:0]).shape == (0, 2)
+    if t is not None:
+        for when in (*t, *tt[:5], np.nextafter(t[1], -np.inf)):  # the blended time slice
+            slab = g._slab_at(float(when))
+            np.testing.assert_array_equal(slab, g._slab_numpy(float(when)), strict=True)
+            assert np.array_equal(np.signbit(slab.view(float)),
+                                  np.signbit(g._slab_numpy(float(when)).view(float)))
+        with pytest.raises(ValueError, match=r"covers t in \[0, 350\] s.*asked for t in"):
+            g.velocity(pos, np.full(n, 351.0))
+        with pytest.raises(ValueError, match=r"asked for t in \[-1, "):
+            g.velocity(pos, np.concatenate([[-1.0], tt[1:]]))
+
+
+def test_compiled_interpolation_of_the_ionian_sample_equals_the_numpy_code():
+    model = DriftModel(load_scenario("ionian-sample"))
+    cur = model.current
+    st = model.initial_state(5000, np.random.default_rng(3))
+    model.advance(st, 3600.0, np.random.default_rng(4))
+    spread = st.time_s + np.random.default_rng(5).uniform(0.0, 3600.0, len(st))
+    for t in (st.time_s, spread, 1800.0):
+        np.testing.assert_array_equal(cur.velocity(st.position, t),
+                                      cur._velocity_numpy(st.position, t))
+    bed = model.seabed
+    for x, y in ((st.position[:, 0], st.position[:, 1]), (st.position[0, 0], st.position[:, 1])):
+        np.testing.assert_array_equal(bed.depth_at(x, y), bed._depth_at_numpy(x, y))
+
+
 @pytest.mark.parametrize("force_interpolation", [False, True])
 def test_uniform_file_reproduces_the_constant_current_run_exactly(tmp_path, force_interpolation):
     u0, v0 = 0.125, -0.0625  # exact in float32 and float64
