@@ -55,6 +55,7 @@ import operator
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -514,36 +515,47 @@ class DriftModel:
         # A flat seabed is handled inside the kernel; a bathymetry grid after each sub-step.
         kernel_floor = -self.seabed.depth_m if flat else -math.inf
 
-        for dt in dts:
-            if n_active == 0:  # everything rests on the seabed
-                st.time_s += dt
-                continue
-            if ou:  # p <- p e + sigma sqrt(1 - e^2) N(0, 1), every particle
-                e = math.exp(-dt / tau)
-                rng.standard_normal(out=ou_noise)
-                sd = self.perturbation_std_ms * math.sqrt(-math.expm1(-2.0 * dt / tau))
-            if dif:  # x <- x + sqrt(2 K dt) N(0, 1), particles not resting
-                rng.standard_normal(out=dif_noise)
-                dsd = math.sqrt(2.0 * big_k * dt)
-            if field is not None:
-                values = np.ascontiguousarray(
-                    field.velocity(pos, st.time_s + dt), dtype=np.float64
+        # One parallel task's worth of particles runs on the calling thread alone: waking a
+        # second thread costs more than it saves, and on a busy machine (another process
+        # on the other core) the wait for it can take milliseconds. Results do not depend
+        # on the thread count.
+        threads = numba.get_num_threads()
+        if n <= _BLOCK * _CHUNK and threads > 1:
+            numba.set_num_threads(1)
+        try:
+            for dt in dts:
+                if n_active == 0:  # everything rests on the seabed
+                    st.time_s += dt
+                    continue
+                if ou:  # p <- p e + sigma sqrt(1 - e^2) N(0, 1), every particle
+                    e = math.exp(-dt / tau)
+                    rng.standard_normal(out=ou_noise)
+                    sd = self.perturbation_std_ms * math.sqrt(-math.expm1(-2.0 * dt / tau))
+                if dif:  # x <- x + sqrt(2 K dt) N(0, 1), particles not resting
+                    rng.standard_normal(out=dif_noise)
+                    dsd = math.sqrt(2.0 * big_k * dt)
+                if field is not None:
+                    values = np.ascontiguousarray(
+                        field.velocity(pos, st.time_s + dt), dtype=np.float64
+                    )
+                moving, landed = _drift_substep(
+                    pos, vel, pert, st.current, values, field is not None, fx, fy, st.mass,
+                    st.volume, st.added_mass_coefficient, st.drag_area, resting, st.time_s, tab,
+                    dtab, inv_dz, i_max, dt, kernel_floor, ou_noise, e, sd, ou, dif_noise, dsd,
+                    dif,
                 )
-            moving, landed = _drift_substep(
-                pos, vel, pert, st.current, values, field is not None, fx, fy, st.mass,
-                st.volume, st.added_mass_coefficient, st.drag_area, resting, st.time_s, tab,
-                dtab, inv_dz, i_max, dt, kernel_floor, ou_noise, e, sd, ou, dif_noise, dsd,
-                dif,
-            )
-            if not flat:  # rest where the bathymetry is reached
-                floor_z = -self.seabed.depth_at(pos[:, 0], pos[:, 1])
-                gb = (pos[:, 2] <= floor_z) & ~resting
-                if gb.any():
-                    resting |= gb
-                    vel[gb] = 0.0
-                    pos[gb, 2] = floor_z[gb]
-                    landed += int(np.count_nonzero(gb))
-            n_active = moving - landed
+                if not flat:  # rest where the bathymetry is reached
+                    floor_z = -self.seabed.depth_at(pos[:, 0], pos[:, 1])
+                    gb = (pos[:, 2] <= floor_z) & ~resting
+                    if gb.any():
+                        resting |= gb
+                        vel[gb] = 0.0
+                        pos[gb, 2] = floor_z[gb]
+                        landed += int(np.count_nonzero(gb))
+                n_active = moving - landed
+        finally:
+            if numba.get_num_threads() != threads:
+                numba.set_num_threads(threads)
 
 
 # ---------------------------------------------------------------------------------------
