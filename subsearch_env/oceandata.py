@@ -258,16 +258,16 @@ class _Axis:
 # ---------------------------------------------------------------------------------------
 # compiled interpolation (the same arithmetic as _Axis.locate and GriddedCurrent._blend)
 # ---------------------------------------------------------------------------------------
-# Blocks of particles, two loops each: the lower node and weight along each axis (the
-# corner's flat index and the weights into scratch rows), then the pairwise blends. (Two
-# short loops run 1.2x (3-D) to 1.5x (4-D) faster than one long one: the out-of-order core
-# overlaps more particles.) An axis that is off (a single node, or time in the
-# blended-slab case) has offset 0 and weight -0.0: a + (a - a) (-0.0) is exactly a (signed
-# zeros included), so skipping it, as GriddedCurrent._blend does, needs no branch.
-# Irregular axes whose look-up table would be too big (bisection) are located for the
-# block by a separate call first. The kind of each axis is tested in the loop body
-# itself: an array passed into an inlined helper that branches on it costs numba
-# reference-count updates, ~50 ns a particle.
+# Blocks of particles in short loops over scratch rows: the coordinates copied out of the
+# (n, 3) positions, then per axis one loop (its kind decided once per block, so uniform
+# axes vectorise) for the lower node and weight, then one loop blends the corners pairwise.
+# (Against one loop doing everything per particle: 1.3x (3-D) to 1.7x (4-D) faster on one
+# core; the out-of-order core overlaps more particles and the locating vectorises.) An
+# axis that is off (a single node, or time in the blended-slab case) has node 0 and weight
+# -0.0: a + (a - a) (-0.0) is exactly a (signed zeros included), so skipping it, as
+# GriddedCurrent._blend does, needs no branch in the blend. (Arrays handed to an inlined
+# helper per particle, inside branches, would cost numba reference-count updates, ~50 ns a
+# particle: helpers with arrays are called once per block and axis.)
 _OFF, _UNIFORM, _TABLE, _SEARCH = 0, 1, 2, 3  # axis kinds
 _KIND, _N, _M, _STRIDE = 0, 1, 2, 3  # int64 columns of the axis rows (x, y, depth, time)
 _C0, _INV = 0, 1  # float64 columns: first node, 1 / step (uniform) or 1 / h (table)
@@ -281,67 +281,75 @@ _u = np.uint64
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def _locate_uniform(c, kind, c0, inv, n):  # pragma: no cover
-    """(i, w) on a uniform axis, as _Axis.locate: f = (c - c0) / step clipped to
-    [0, n - 1], i = min(floor f, n - 2), w = f - i (NaN stays NaN, at node 0); (0, -0.0)
-    on an axis that is off."""
-    if kind == _OFF:
-        return 0, -0.0
-    f = (c - c0) * inv
-    f = 0.0 if f < 0.0 else f
-    f = n - 1.0 if f > n - 1.0 else f
-    i = min(int(f), n - 2) if f >= 0.0 else 0  # (f >= 0 is false for NaN)
-    return i, f - i
+def _locate_rows(src, cnt, kind, c0, inv, n, m, table, lower, upper, inv_spacing, coords,
+                 nodes, weights):  # pragma: no cover
+    """nodes[j], weights[j] <- the lower node i and weight w (as _Axis.locate) of the
+    coordinates src[j], j < cnt, on an axis of the given kind:
 
+    * uniform: f = (c - c0) / step clipped to [0, n - 1], i = min(floor f, n - 2),
+      w = f - i;
+    * irregular, look-up table (inv = 1 / h): the node at or below the start of the fine
+      cell, one comparison with the next node, w = (c - c_i) / (c_i+1 - c_i) clipped to
+      [0, 1];
+    * irregular, bisection (a table would be too big), with np.interp(c, coords,
+      arange(n))'s arithmetic: f = (1 / (c_j+1 - c_j)) (c - c_j) + j, then as uniform;
+    * off: i = 0, w = -0.0.
 
-@njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def _locate_table(c, c0, inv_h, n, m, table, lower, upper, inv_spacing):  # pragma: no cover
-    """(i, w) on an irregular axis, as _Axis.locate: the node at or below the start of the
-    fine cell (table), one comparison with the next node, w = (c - c_i) / (c_i+1 - c_i)
-    clipped to [0, 1]."""
-    q = (c - c0) * inv_h
-    q = 0.0 if q < 0.0 else q
-    q = m - 1.0 if q > m - 1.0 else q
-    i = table[_u(int(q)) if q >= 0.0 else _u(0)]
-    i += 1 if c >= upper[_u(i)] else 0
-    i = min(i, n - 2)
-    w = (c - lower[_u(i)]) * inv_spacing[_u(i)]
-    w = 0.0 if w < 0.0 else w
-    return i, 1.0 if w > 1.0 else w
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _locate_search(src, col, sign, lo, hi, coords, nodes, weights):  # pragma: no cover
-    """nodes[j], weights[j] <- (i, w) of the coordinate sign * src[lo + j, col], j < hi - lo,
-    on an irregular axis by bisection, with np.interp(c, coords, arange(n))'s arithmetic
-    (f = (1 / (c[j+1] - c[j])) (c - c[j]) + j; then i = min(floor f, n - 2), w = f - i), as
-    _Axis.locate without a table."""
-    n = coords.size
-    for j in range(hi - lo):
-        c = sign * src[lo + j, col]
-        if c != c:
-            f = c
-        elif c <= coords[0]:
-            f = 0.0
-        elif c >= coords[n - 1]:
-            f = n - 1.0
-        else:
-            below = 0  # coords[below] < c < coords[above]
-            above = n - 1
-            while above - below > 1:
-                mid = (below + above) >> 1
-                if coords[mid] <= c:
-                    below = mid
-                else:
-                    above = mid
-            if coords[below] == c:
-                f = float(below)
+    NaN coordinates give node 0 and a NaN weight (a NaN result)."""
+    if kind == _UNIFORM:
+        top = n - 1.0
+        for j in range(cnt):
+            f = (src[j] - c0) * inv
+            f = 0.0 if f < 0.0 else f
+            f = top if f > top else f
+            i = min(int(f), n - 2) if f >= 0.0 else 0  # (f >= 0 is false for NaN)
+            nodes[j] = i
+            weights[j] = f - i
+    elif kind == _TABLE:
+        top = m - 1.0
+        for j in range(cnt):
+            c = src[j]
+            q = (c - c0) * inv
+            q = 0.0 if q < 0.0 else q
+            q = top if q > top else q
+            i = table[_u(int(q)) if q >= 0.0 else _u(0)]
+            i += 1 if c >= upper[_u(i)] else 0
+            i = min(i, n - 2)
+            w = (c - lower[_u(i)]) * inv_spacing[_u(i)]
+            w = 0.0 if w < 0.0 else w
+            nodes[j] = i
+            weights[j] = 1.0 if w > 1.0 else w
+    elif kind == _SEARCH:
+        for j in range(cnt):
+            c = src[j]
+            if c != c:
+                f = c
+            elif c <= coords[0]:
+                f = 0.0
+            elif c >= coords[n - 1]:
+                f = n - 1.0
             else:
-                slope = (float(below + 1) - float(below)) / (coords[below + 1] - coords[below])
-                f = slope * (c - coords[below]) + float(below)
-        i = min(int(f), n - 2) if f >= 0.0 else 0
-        nodes[j] = i
-        weights[j] = f - i
+                below = 0  # coords[below] < c < coords[above]
+                above = n - 1
+                while above - below > 1:
+                    mid = (below + above) >> 1
+                    if coords[mid] <= c:
+                        below = mid
+                    else:
+                        above = mid
+                if coords[below] == c:
+                    f = float(below)
+                else:
+                    slope = (float(below + 1) - float(below)) / (coords[below + 1]
+                                                                  - coords[below])
+                    f = slope * (c - coords[below]) + float(below)
+            i = min(int(f), n - 2) if f >= 0.0 else 0
+            nodes[j] = i
+            weights[j] = f - i
+    else:
+        for j in range(cnt):
+            nodes[j] = 0
+            weights[j] = -0.0
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
@@ -378,64 +386,52 @@ def _velocity_rows(lo, hi, pos, times, F, AI, AF, z_table, z_lower, z_upper, z_i
                    z_coords, t_table, t_lower, t_upper, t_inv, t_coords, with_time,
                    out):  # pragma: no cover
     """out[p] <- the field at the particles p in [lo, hi), by blocks of _IBLOCK: the nodes
-    and weights along x, y, depth and, if ``with_time``, time (times[p, 0]), then the
-    blends in the order of GriddedCurrent._blend (x first, time last)."""
-    kx, ky, kz, kt = AI[0, _KIND], AI[1, _KIND], AI[2, _KIND], AI[3, _KIND]
-    if not with_time:
-        kt = _OFF
-    nx, ny, nz, nt = AI[0, _N], AI[1, _N], AI[2, _N], AI[3, _N]
-    mz, mt = AI[2, _M], AI[3, _M]
-    x0, y0, z0, t0 = AF[0, _C0], AF[1, _C0], AF[2, _C0], AF[3, _C0]
-    inv_x, inv_y, inv_z, inv_t = AF[0, _INV], AF[1, _INV], AF[2, _INV], AF[3, _INV]
+    and weights along x, y, depth and, if ``with_time``, time (times[p]), then the blends
+    in the order of GriddedCurrent._blend (x first, time last)."""
+    kt = AI[3, _KIND] if with_time else _OFF
     sy, sz, st = AI[1, _STRIDE], AI[2, _STRIDE], AI[3, _STRIDE]
-    dx = _u(2 if kx != _OFF else 0)  # offsets of the upper node in the interleaved array
-    dy = _u(2 * sy if ky != _OFF else 0)
-    dz = _u(2 * sz if kz != _OFF else 0)
+    dx = _u(2 if AI[0, _KIND] != _OFF else 0)  # offsets of the upper node (interleaved)
+    dy = _u(2 * sy if AI[1, _KIND] != _OFF else 0)
+    dz = _u(2 * sz if AI[2, _KIND] != _OFF else 0)
     dt = _u(2 * st)
+    coord = np.empty((3, _IBLOCK))  # x, y, depth
+    nodes = np.empty((4, _IBLOCK), dtype=np.int64)  # x, y, depth, time
+    weights = np.empty((4, _IBLOCK))
     corner = np.empty(_IBLOCK, dtype=np.uint64)  # flat index of the lower corner
-    wx = np.empty(_IBLOCK)
-    wy = np.empty(_IBLOCK)
-    wz = np.empty(_IBLOCK)
-    wt = np.empty(_IBLOCK)
-    nodes = np.empty((2, _IBLOCK), dtype=np.int64)  # (bisection: depth, time)
-    weights = np.empty((2, _IBLOCK))
     for start in range(lo, hi, _IBLOCK):
         cnt = min(_IBLOCK, hi - start)
-        if kz == _SEARCH:
-            _locate_search(pos, 2, -1.0, start, start + cnt, z_coords, nodes[0], weights[0])
-        if kt == _SEARCH:
-            _locate_search(times, 0, 1.0, start, start + cnt, t_coords, nodes[1], weights[1])
         for j in range(cnt):
-            p = start + j
-            i, wx[j] = _locate_uniform(pos[p, 0], kx, x0, inv_x, nx)
-            k, wy[j] = _locate_uniform(pos[p, 1], ky, y0, inv_y, ny)
-            c = -pos[p, 2]
-            if kz == _TABLE:
-                m, w = _locate_table(c, z0, inv_z, nz, mz, z_table, z_lower, z_upper, z_inv)
-            elif kz == _SEARCH:
-                m, w = nodes[0, j], weights[0, j]
-            else:
-                m, w = _locate_uniform(c, kz, z0, inv_z, nz)
-            wz[j] = w
-            c = times[p if with_time else 0, 0]
-            if kt == _TABLE:
-                q, w = _locate_table(c, t0, inv_t, nt, mt, t_table, t_lower, t_upper, t_inv)
-            elif kt == _SEARCH:
-                q, w = nodes[1, j], weights[1, j]
-            else:
-                q, w = _locate_uniform(c, kt, t0, inv_t, nt)
-            wt[j] = w
-            corner[j] = _u(2 * (i + k * sy + m * sz + q * st))
+            coord[0, j] = pos[start + j, 0]
+            coord[1, j] = pos[start + j, 1]
+            coord[2, j] = -pos[start + j, 2]
+        _locate_rows(coord[0], cnt, AI[0, _KIND], AF[0, _C0], AF[0, _INV], AI[0, _N],
+                     AI[0, _M], z_table, z_lower, z_upper, z_inv, z_coords, nodes[0],
+                     weights[0])  # (x, y: uniform or off; the depth arrays are unused)
+        _locate_rows(coord[1], cnt, AI[1, _KIND], AF[1, _C0], AF[1, _INV], AI[1, _N],
+                     AI[1, _M], z_table, z_lower, z_upper, z_inv, z_coords, nodes[1],
+                     weights[1])
+        _locate_rows(coord[2], cnt, AI[2, _KIND], AF[2, _C0], AF[2, _INV], AI[2, _N],
+                     AI[2, _M], z_table, z_lower, z_upper, z_inv, z_coords, nodes[2],
+                     weights[2])
+        _locate_rows(times[start if with_time else 0:], cnt, kt, AF[3, _C0], AF[3, _INV],
+                     AI[3, _N], AI[3, _M], t_table, t_lower, t_upper, t_inv, t_coords,
+                     nodes[3], weights[3])
+        for j in range(cnt):
+            corner[j] = _u(2 * (nodes[0, j] + nodes[1, j] * sy + nodes[2, j] * sz
+                                + nodes[3, j] * st))
         if with_time:
             for j in range(cnt):
-                u, v = _trilinear(F, corner[j], dx, dy, dz, wx[j], wy[j], wz[j])
-                u1, v1 = _trilinear(F, corner[j] + dt, dx, dy, dz, wx[j], wy[j], wz[j])
-                out[start + j, 0] = u + (u1 - u) * wt[j]
-                out[start + j, 1] = v + (v1 - v) * wt[j]
+                b = corner[j]
+                wx, wy, wz = weights[0, j], weights[1, j], weights[2, j]
+                u, v = _trilinear(F, b, dx, dy, dz, wx, wy, wz)
+                u1, v1 = _trilinear(F, b + dt, dx, dy, dz, wx, wy, wz)
+                out[start + j, 0] = u + (u1 - u) * weights[3, j]
+                out[start + j, 1] = v + (v1 - v) * weights[3, j]
         else:
             for j in range(cnt):
-                out[start + j, 0], out[start + j, 1] = _trilinear(F, corner[j], dx, dy, dz,
-                                                                  wx[j], wy[j], wz[j])
+                out[start + j, 0], out[start + j, 1] = _trilinear(
+                    F, corner[j], dx, dy, dz, weights[0, j], weights[1, j], weights[2, j]
+                )
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -467,17 +463,11 @@ def _slab_kernel(t, AI, AF, z_table, z_lower, z_upper, z_inv, z_coords, t_table,
     """out <- the field at time t blended from the two time slices of G (nt, 2 size) that
     bracket it, as GriddedCurrent._slab_numpy does: lo + (hi - lo) w, the product of the
     complex numpy code (hi - lo) * (w + 0j) written out ((re w - im 0), (re 0 + im w))."""
-    kt = AI[3, _KIND]
-    if kt == _TABLE:
-        q, w = _locate_table(t, AF[3, _C0], AF[3, _INV], AI[3, _N], AI[3, _M], t_table,
-                             t_lower, t_upper, t_inv)
-    elif kt == _SEARCH:
-        nodes = np.empty((1, 1), dtype=np.int64)
-        weights = np.empty((1, 1))
-        _locate_search(np.full((1, 1), t), 0, 1.0, 0, 1, t_coords, nodes[0], weights[0])
-        q, w = nodes[0, 0], weights[0, 0]
-    else:
-        q, w = _locate_uniform(t, kt, AF[3, _C0], AF[3, _INV], AI[3, _N])
+    nodes = np.empty(1, dtype=np.int64)
+    weights = np.empty(1)
+    _locate_rows(np.full(1, t), 1, AI[3, _KIND], AF[3, _C0], AF[3, _INV], AI[3, _N],
+                 AI[3, _M], t_table, t_lower, t_upper, t_inv, t_coords, nodes, weights)
+    q, w = nodes[0], weights[0]
     lo = G[q]
     hi = G[q + 1]
     for k in range(out.size // 2):
@@ -487,7 +477,7 @@ def _slab_kernel(t, AI, AF, z_table, z_lower, z_upper, z_inv, z_coords, t_table,
         out[2 * k + 1] = (re * 0.0 + im * w) + lo[2 * k + 1]
 
 
-_NO_TIMES = np.zeros((1, 1))  # stand-ins for unused kernel arguments
+_NO_TIMES = np.zeros(1)  # stand-ins for unused kernel arguments
 _NO_TABLE = np.zeros(1, dtype=np.intp)
 _NO_ROW = np.zeros(1)
 
@@ -679,7 +669,7 @@ class GriddedCurrent:
             if t_lo == t_hi and self._slab_size <= 20 * n:
                 grid = self._slab_at(t_lo).view(np.float64)
             else:
-                times = (tt if tt.ndim == 1 else np.full(n, t_lo)).reshape(n, 1)
+                times = tt if tt.ndim == 1 else np.full(n, t_lo)
                 with_time = True
         kernel = _velocity_parallel if n >= _PARALLEL_MIN else _velocity_serial
         kernel(pos, times, grid, *self._kernel_axes, with_time, out)
