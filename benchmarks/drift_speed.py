@@ -18,12 +18,13 @@ particles at one time (the usual case: the two bracketing time slices are blende
 step) and once with per-particle times spread over an hour (as when episodes of different
 ages share one state: full 4-D interpolation). A third line adds the bathymetry and profile
 files (against a flat seabed and the built-in profile): the seabed look-up under every
-particle costs about as much again as the current. (Both are numpy work outside the
-compiled kernel, so their ratios grew when the kernel got faster. With the vectorised
-kernel (2026-12, 2-core AVX-512 machine): the ionian runs with a constant current
-24 -> 41 M particle-steps/s (their bathymetry look-up stays), with the file 12 -> 15 and
-9.4 -> 11 (4-D), so the slowdowns went 2.0x -> 2.8x and 2.5x -> 3.7x, past the old 3x
-limit; no files 53 -> 179.)
+particle, and the drift's resting test after it. (With the vectorised kernel (2026-12,
+2-core AVX-512 machine) the numpy look-ups had become the cost: the ionian runs with a
+constant current 24 -> 41 M particle-steps/s, with the file 12 -> 15 and 9.4 -> 11 (4-D),
+slowdowns 2.0x -> 2.8x and 2.5x -> 3.7x, past the 3x limit; no files 53 -> 179. With the
+interpolation and the bathymetry look-up compiled as well (same machine, spread of 3
+runs): constant current 41 -> 75-83, the file 15 -> 49-54, 4-D 11 -> 48-49, so the
+slowdowns are 1.5x-1.7x and 1.7x, and all three files against none 11.7x -> 3.2x-3.4x.)
 
 Last, the search environment's call: ``advance(state, 1800, rng, dt_s=1800)`` (one implicit
 sub-step per search interval) on 64,000 particles of the ``benchmark`` preset, all moving,
