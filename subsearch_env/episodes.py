@@ -43,7 +43,7 @@ class _LazyStreams:
     """The generators of one episode: ``SeedSequence(entropy, spawn_key=(index, k))`` for
     k = EPISODE, BELIEF (the two children ``SeedSequence(entropy, spawn_key=(index,))
     .spawn(2)`` would give), each created on first use, at the start of its stream.
-    ``words``: the PCG64 seed words of the EPISODE sequence when already computed."""
+    ``words``: (2, 4) the PCG64 seed words of both sequences when already computed."""
 
     __slots__ = ("_entropy", "_index", "_words", "_gens")
 
@@ -57,8 +57,8 @@ class _LazyStreams:
         g = self._gens[i]
         if g is None:
             key = (self._index, i)
-            if i == EPISODE and self._words is not None:
-                seq = _SpawnedSeed(self._entropy, key, self._words)
+            if self._words is not None:
+                seq = _SpawnedSeed(self._entropy, key, self._words[i])
             else:
                 seq = SeedSequence(self._entropy, spawn_key=key)
             g = self._gens[i] = Generator(PCG64(seq))
@@ -319,23 +319,25 @@ class EpisodeBank:
             i += size
 
     def _seed_words(self, requests: list[tuple[int, int, int]]) -> np.ndarray:
-        """The PCG64 seed words (E, 4) of the requested episodes' EPISODE streams,
-        ``SeedSequence(entropy, spawn_key=(j, EPISODE))``, computed for the whole batch at
-        once (:func:`_spawned_words`)."""
+        """The PCG64 seed words (E, 2, 4) of the requested episodes' EPISODE and BELIEF
+        streams, ``SeedSequence(entropy, spawn_key=(j, k))``, computed for the whole batch
+        at once (:func:`_spawned_words`)."""
         rows = []
         for s, entropy, j in requests:
             cached = self._prefix.get(s)
             if cached is None or cached[0] != entropy:
                 cached = self._prefix[s] = (entropy, *_run_entropy(entropy))
             rows.append((*cached[1:], j if j < 1 << 32 else 0))
-        table = np.array(rows, dtype=np.uint64)
-        keys = np.full((len(rows), 2), EPISODE, dtype=np.uint64)
+        table = np.repeat(np.array(rows, dtype=np.uint64), 2, axis=0)  # rows (j, k)
+        keys = np.empty((len(table), 2), dtype=np.uint64)
         keys[:, 0] = table[:, 5]
-        words = _spawned_words(np.ascontiguousarray(table[:, :5]), keys)
+        keys[:, 1] = np.tile(np.array([EPISODE, BELIEF], dtype=np.uint64), len(rows))
+        words = _spawned_words(np.ascontiguousarray(table[:, :5]), keys).reshape(-1, 2, 4)
         for i, (_, entropy, j) in enumerate(requests):
             if j >= 1 << 32:  # a two-word spawn key: numpy's own path
-                seq = SeedSequence(entropy, spawn_key=(j, EPISODE))
-                words[i] = seq.generate_state(4, np.uint64)
+                for k in (EPISODE, BELIEF):
+                    seq = SeedSequence(entropy, spawn_key=(j, k))
+                    words[i, k] = seq.generate_state(4, np.uint64)
         return words
 
     def _simulate(self, requests: list[tuple[int, int, int]]) -> _Batch:
@@ -349,7 +351,7 @@ class EpisodeBank:
         # with stochastic forcing, the drift noise: one episode per call).
         n_sample = EPISODE_DRAWS if s.randomize else 0
         n_draws = n_sample + 2 * per + H * T * K
-        u = pcg64_doubles(words, n_draws)
+        u = pcg64_doubles(np.ascontiguousarray(words[:, EPISODE]), n_draws)
         values = s.episode_values(u[:, :n_sample])
         vehicles = vehicle_rows(s, values)
         state = self.drift.states_from_rows(vehicles, per, u[:, n_sample : n_sample + 2 * per])
