@@ -353,9 +353,9 @@ def _locate_rows(src, cnt, kind, c0, inv, n, m, table, lower, upper, inv_spacing
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def _trilinear(F, b, dx, dy, dz, wx, wy, wz):  # pragma: no cover
-    """(u, v) blended from the 8 nodes F[b + {0, dx} + {0, dy} + {0, dz}] (interleaved u, v;
-    uint64 offsets), pairwise a + (b - a) w: x first, then y, then depth."""
+def _bilinear(F, b, dx, dy, wx, wy):  # pragma: no cover
+    """(u, v) blended from the 4 nodes F[b + {0, dx} + {0, dy}] (interleaved u, v; uint64
+    offsets), pairwise a + (b - a) w: x first, then y."""
     o = _u(1)
     u0 = F[b]
     u0 += (F[b + dx] - u0) * wx
@@ -365,19 +365,15 @@ def _trilinear(F, b, dx, dy, dz, wx, wy, wz):  # pragma: no cover
     u1 += (F[b + dy + dx] - u1) * wx
     v1 = F[b + dy + o]
     v1 += (F[b + dy + dx + o] - v1) * wx
-    u0 += (u1 - u0) * wy
-    v0 += (v1 - v0) * wy
-    b += dz
-    u2 = F[b]
-    u2 += (F[b + dx] - u2) * wx
-    v2 = F[b + o]
-    v2 += (F[b + dx + o] - v2) * wx
-    u3 = F[b + dy]
-    u3 += (F[b + dy + dx] - u3) * wx
-    v3 = F[b + dy + o]
-    v3 += (F[b + dy + dx + o] - v3) * wx
-    u2 += (u3 - u2) * wy
-    v2 += (v3 - v2) * wy
+    return u0 + (u1 - u0) * wy, v0 + (v1 - v0) * wy
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _trilinear(F, b, dx, dy, dz, wx, wy, wz):  # pragma: no cover
+    """(u, v) blended from the 8 nodes F[b + {0, dx} + {0, dy} + {0, dz}]: the two
+    :func:`_bilinear` layers, then depth."""
+    u0, v0 = _bilinear(F, b, dx, dy, wx, wy)
+    u2, v2 = _bilinear(F, b + dz, dx, dy, wx, wy)
     return u0 + (u2 - u0) * wz, v0 + (v2 - v0) * wz
 
 
@@ -644,14 +640,11 @@ class GriddedCurrent:
     def velocity(self, positions: np.ndarray, t: float | np.ndarray) -> np.ndarray:
         """(n, 2) velocities (u east, v north) [m/s] at positions (n, 3) and time(s) t [s]."""
         pos = np.asarray(positions)
-        if pos.ndim != 2 or pos.shape[1] < 3:  # (odd shapes: the numpy code's behaviour)
+        # odd shapes, a uniform field or no particle: the numpy code (cheap or its rules)
+        if pos.ndim != 2 or pos.shape[1] < 3 or self.is_uniform or pos.shape[0] == 0:
             return self._velocity_numpy(pos, t)
         n = pos.shape[0]
         out = np.empty((n, 2))
-        if self.is_uniform or n == 0:
-            out[:, 0] = self._cflat[0].real
-            out[:, 1] = self._cflat[0].imag
-            return out
         if pos.dtype != np.float64:
             pos = pos.astype(np.float64)
         grid = self._fgrid
