@@ -1,8 +1,8 @@
 """subsearch-env: reinforcement-learning environments for the search for a lost submersible.
 
-``import subsearch_env`` registers the Gymnasium id ``subsearch/SubSearch-v0`` (with a native
-``vector_entry_point``) and the PettingZoo id ``subsearch/MultiSonar-v0`` in PettingZoo's
-registry (``pettingzoo.make("parallel", "subsearch/MultiSonar-v0")``, or ``"aec"``; PettingZoo
+``import subsearch_env`` registers the Gymnasium id ``subsearch/SubSearch-v1`` (with a native
+``vector_entry_point``) and the PettingZoo id ``subsearch/MultiSonar-v1`` in PettingZoo's
+registry (``pettingzoo.make("parallel", "subsearch/MultiSonar-v1")``, or ``"aec"``; PettingZoo
 has no ``"module:id"`` auto-import, so import ``subsearch_env`` first). The library's public
 names:
 
@@ -38,7 +38,7 @@ __all__ = [
     "parallel_env",
 ]
 
-ENV_ID = "subsearch/SubSearch-v0"
+ENV_ID = "subsearch/SubSearch-v1"
 
 if ENV_ID not in registry:
     register(

@@ -61,6 +61,7 @@ __all__ = [
     "bayes_update",
     "detection_probability",
     "poisson_lambda",
+    "lattice_uniforms",
     "poisson_prior",
     "sample_positions",
     "search_interval",
@@ -597,6 +598,22 @@ def systematic_resample(weights: np.ndarray, rng: np.random.Generator) -> np.nda
     return idx.reshape(w.shape)
 
 
+#: The golden ratio's fractional part: the Kronecker sequence i * phi mod 1 spreads points
+#: most evenly (its continued fraction is all ones).
+_GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
+
+
+def lattice_uniforms(n: int, shift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A randomised rank-1 lattice of ``n`` points in [0, 1)^2 (Cranley-Patterson
+    rotation of the Fibonacci-Kronecker lattice ``(i / n, i phi) mod 1``): each coordinate
+    is uniform, so the points are an unbiased sample of the unit square, but they cover it
+    far more evenly than ``n`` independent draws (quasi-Monte Carlo). ``shift``: two
+    uniforms. A particle filter whose cloud is built from such points has no chance holes
+    where independent draws leave some, for the same number of particles."""
+    i = np.arange(n, dtype=np.float64)
+    return (i / n + shift[0]) % 1.0, (i * _GOLDEN + shift[1]) % 1.0
+
+
 def weighted_histogram(
     grid: Grid, positions: np.ndarray, weights: np.ndarray | None = None
 ) -> tuple[np.ndarray, Any]:
@@ -688,6 +705,7 @@ class ParticleBelief:
         motion: MotionModel | None = None,
         batch_size: int | None = None,
         resample_threshold: float = 0.5,
+        jitter: float = 0.0,
         empty: str = "uniform",
     ) -> None:
         if not (
@@ -697,8 +715,11 @@ class ParticleBelief:
             raise ValueError(
                 f"resample_threshold={resample_threshold!r} is outside the allowed range [0, 1]"
             )
+        if not (isinstance(jitter, (int, float, np.integer, np.floating)) and 0.0 <= jitter < 1.0):
+            raise ValueError(f"jitter={jitter!r} is outside the allowed range [0, 1)")
         _check_batch_size(batch_size)
         _check_empty(empty)
+        self.jitter = float(jitter)
         self._grid = grid
         self.motion = motion
         self.batched = batch_size is not None
@@ -828,9 +849,35 @@ class ParticleBelief:
             full[rows] = idx + (rows * n)[:, None]
             self._take(full.reshape(-1))
             self._w[rows] = 1.0 / n
+            if self.jitter > 0.0:
+                self._regularise(rows, rng)
         done = np.zeros(self.batch_size, dtype=bool)
         done[rows] = True
         return done if self.batched else bool(done[0])
+
+    def _regularise(self, rows: np.ndarray, rng) -> None:
+        """Kernel jitter of freshly resampled environments (the regularised particle filter,
+        with Liu & West's shrinkage so that each row's mean and variance are kept):
+        x <- a x + (1 - a) mean + h std N(0, 1), a = sqrt(1 - h^2), per column, for the
+        horizontal positions and, for a drift state, the current perturbations (what drives
+        each particle's future path). Duplicates drawn by the resampling separate again, so
+        the filter keeps support where the target can be."""
+        h = self.jitter
+        a = math.sqrt(1.0 - h * h)
+        n = self.n_particles
+        columns = [self.position[:, :2]]
+        pert = getattr(self.state, "perturbation", None)
+        if pert is not None:
+            columns.append(pert)
+        for r in rows.tolist():
+            gen = rng if isinstance(rng, np.random.Generator) else rng[r]
+            for col in columns:
+                block = col[r * n : (r + 1) * n]
+                mean, std = block.mean(axis=0), block.std(axis=0)
+                noise = gen.standard_normal(block.shape)
+                block *= a
+                block += (1.0 - a) * mean + (h * std) * noise
+        self._flat_labels = None
 
     def _take(self, idx: np.ndarray) -> None:
         if hasattr(self.state, "take") and not isinstance(self.state, np.ndarray):

@@ -32,9 +32,18 @@ from __future__ import annotations
 import numpy as np
 
 from . import kernels
-from .belief import ParticleBelief, _inverse_counts, _pmf_row, _pmf_rows, poisson_lambda
+from .belief import (
+    ParticleBelief,
+    _inverse_counts,
+    _pmf_row,
+    _pmf_rows,
+    lattice_uniforms,
+    poisson_lambda,
+    weighted_histogram,
+)
 from .drift import DriftModel
 from .economics import normalised_costs
+from .ensemble import euclidean_rings
 from .episodes import Episode, EpisodeBank
 from .grid import MOVES, Grid
 from .scenario import Scenario
@@ -70,6 +79,8 @@ class SearchCore:
         action_mode: ``"move"`` (9 moves) or ``"cell"`` (any cell).
         reward_mode: ``"sparse"`` (the detection event) or ``"expected"`` (its probability).
         travel_cost: in ``cell`` mode, charge the transit time at platform speed.
+        forecast_steps: k > 0 adds the belief k search intervals ahead under no detection
+            (:meth:`forecast_belief`, the searchers' own model) to the observation.
     """
 
     def __init__(
@@ -83,6 +94,7 @@ class SearchCore:
         action_mode: str = "move",
         reward_mode: str = "sparse",
         travel_cost: bool = True,
+        forecast_steps: int = 0,
     ) -> None:
         _choice("action_mode", action_mode, ACTION_MODES)
         _choice("reward_mode", reward_mode, REWARD_MODES)
@@ -101,6 +113,7 @@ class SearchCore:
         self.n_cells = C = self.nx * self.ny
         self.n_actions = len(MOVES) if action_mode == "move" else C
         self.horizon = H = s.horizon_steps
+        self.forecast_steps = check_count("forecast_steps", forecast_steps, 0, H)
         self._setup_platforms(equipment)
         self._setup_moves()
 
@@ -117,6 +130,9 @@ class SearchCore:
         self.found = np.zeros((B, T), dtype=bool)
         self.cost = np.zeros((B, K))
         self.prob_success = np.zeros(B)
+        # The belief's probability that the target is off the grid, per env (Poisson) or
+        # per target's filter (particles).
+        self.outside = np.zeros(B if s.belief_mode == "poisson" else B * T)
         self.off_grid = np.zeros((B, K), dtype=bool)
         self.track = np.zeros((B, H + 1, K), dtype=np.int64)
         self.target_cell = np.full((B, T), -1, dtype=np.int64)
@@ -143,22 +159,31 @@ class SearchCore:
             self.pf: ParticleBelief | None = None  # built at the first reset (needs a state)
             self._unused_rng = np.random.default_rng(0)
             self._ppe = P * T  # particles per environment
-            self._filter_dts = self.drift.substeps(s.step_s, s.step_s)  # [t_i]
+            # The filter integrates at the target's own step (drift_dt_s): the same model.
+            self._filter_dts = self.drift.substeps(s.step_s)
             self._transient_dts = self.drift.substeps(s.t0_s)  # 0 -> t0 at drift_dt_s
         else:
             self.survival = np.ones((B, C))  # product of (1 - q) over each cell's looks
             self._forecast = np.zeros((B, len(self._times), 2))
-            self._inv_counts = _inverse_counts(self.nx, self.ny, limit=50_000_000)
-            if self._inv_counts is None:
+            self._n_k = self.nx + self.ny - 1
+            if self.nx * self.ny * self._n_k > 50_000_000:
                 raise ValueError(
                     f"grid_shape={s.grid_shape}: too large for the Poisson belief "
                     "(nx * ny * (nx + ny - 1) must be at most 5e7)"
                 )
-            self._n_k = self.nx + self.ny - 1
+            self._ensemble = s.poisson_form == "ensemble"
+            if self._ensemble:  # rings and look records from the episodes' drift ensembles
+                self._ring_of, self._inv_counts = euclidean_rings(self.nx, self.ny)
+                self._pmf_seq = np.zeros((B, H + 1, self._n_k))
+                self._relax = np.ones((B, H + 1))
+            else:  # eq 4-5: Manhattan rings, lambda(t), the cells inside the grid
+                self._inv_counts = _inverse_counts(self.nx, self.ny, limit=50_000_000)
+                self._ring_of = np.add.outer(np.arange(self.ny), np.arange(self.nx))
+                lam = poisson_lambda(self._times[1:], s.t0_s, s.poisson_mp)
+                self._pmf_seq = np.stack([_pmf_row(float(v), self._n_k - 1) for v in lam])[None]
+                self._relax = np.ones((1, 1))
             if self.fixed_time:
                 self._centre_seq = np.zeros((B, H + 1, 2), dtype=np.int64)  # (ix, iy)
-                lam = poisson_lambda(self._times[1:], s.t0_s, s.poisson_mp)
-                self._pmf_seq = np.stack([_pmf_row(float(v), self._n_k - 1) for v in lam])
 
     # ------------------------------------------------------------------ setup
     def _setup_platforms(self, equipment) -> None:
@@ -222,6 +247,9 @@ class SearchCore:
                 self._centre_seq[b] = ep.forecast_cells[1:]
             else:
                 self._forecast[b] = ep.forecast_xy
+            if self._ensemble:
+                self._pmf_seq[b] = ep.ring_pmf
+                self._relax[b] = ep.relax
         kernels.reset_state(
             envs, starts, self._targets_xy, s.cell_size_m, self.nx, self.ny, s.t0_s,
             self.time_s, self.steps, self.sonar_cell, self.track, self.target_cell, self.found,
@@ -235,9 +263,12 @@ class SearchCore:
         """Fresh clouds of P particles per target for the new episodes of ``envs``, drifted
         from t = 0 to t0 (at the scenario's drift_dt_s: the sinking transient happens here).
 
-        Each cloud is ``initial_state(P T, belief_rng, scenario=episode)`` of its episode
-        (the same draws from the episode's belief stream), written and drifted in place in
-        its environment's block of the filter state."""
+        Each target's cloud of P particles is built from a randomised lattice of
+        perturbation speeds and headings (:func:`~subsearch_env.belief.lattice_uniforms`,
+        two uniforms of the episode's belief stream per target): an unbiased sample of the
+        drift model's perturbations that covers them evenly, so that the cloud has no
+        chance holes. It is written and drifted in place in its environment's block of the
+        filter state."""
         n = self._ppe
         if self.pf is None:  # every block is written at its environment's first reset
             vehicle = self.episodes[int(envs[0])].vehicle
@@ -247,12 +278,18 @@ class SearchCore:
                                             np.zeros((self.n_envs, 2 * n))),
                 batch_size=self.n_envs * self.n_targets,
                 resample_threshold=self.scenario.resample_threshold,
+                jitter=self.scenario.resample_jitter,
             )
         state, uniforms = self.pf.state, np.empty((1, 2 * n))
+        speeds, headings = uniforms[0, :n], uniforms[0, n:]
+        P = self.n_particles
         for b in envs.tolist():
             ep = self.episodes[b]
             rng = ep.belief_rng
-            rng.random(out=uniforms[0])
+            shifts = rng.random((self.n_targets, 2))
+            for t in range(self.n_targets):
+                speeds[t * P:(t + 1) * P], headings[t * P:(t + 1) * P] = lattice_uniforms(
+                    P, shifts[t])
             cloud = self.drift.states_from_rows(ep.vehicle[None], n, uniforms,
                                                 out=state.rows(b * n, (b + 1) * n))
             # without stochastic forcing the generator is never drawn from
@@ -272,17 +309,26 @@ class SearchCore:
         return xy[rows, ..., i0, :] * (1.0 - w) + xy[rows, ..., i0 + 1, :] * w
 
     def _poisson_inputs(self, times: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Where the Poisson kernel finds each env's pmf row and prior centre at ``times``
-        (B,): by step number in ``steps`` when every step lasts t_i."""
-        if self.fixed_time:  # looked up inside the kernel, after the step count advanced
-            return self._pmf_seq, self.steps, self._centre_seq, self.steps
+        """The Poisson kernel's ring prior at ``times`` (B,): pmf table and the index of each
+        env's row (also of its relax factor), the centres and each env's index, the ring
+        tables, and whether rows are renormalised over the grid (the paper's form). By step
+        number in ``steps`` when every step lasts t_i (looked up inside the kernel, after
+        the step count advanced)."""
+        rings = (self._inv_counts, self._ring_of, not self._ensemble, self._relax)
+        if self.fixed_time:
+            return (self._pmf_seq, self.steps, self._centre_seq, self.steps, *rings)
         s = self.scenario
         c = self._interp_envs(self._forecast, self._rows, times)
         cx, cy = self.grid.nearest_cell(c[:, 0], c[:, 1])
+        centres = np.stack([cx, cy], axis=1)[:, None, :]
+        no_index = np.zeros_like(self._rows)
+        if self._ensemble:  # the nearest search-interval boundary's rings
+            k = np.rint((np.maximum(times, s.t0_s) - s.t0_s) / s.step_s).astype(np.int64)
+            index = np.minimum(k, self.horizon)
+            return (self._pmf_seq, index, centres, no_index, *rings)
         lam = poisson_lambda(np.maximum(times, s.t0_s), s.t0_s, s.poisson_mp)
         pmf = np.broadcast_to(_pmf_rows(lam, self._n_k - 1), (self.n_envs, self._n_k))
-        centres = np.stack([cx, cy], axis=1)[:, None, :]
-        return np.ascontiguousarray(pmf), self._rows, centres, np.zeros_like(self._rows)
+        return (np.ascontiguousarray(pmf)[:, None, :], no_index, centres, no_index, *rings)
 
     @property
     def belief(self) -> np.ndarray:
@@ -307,6 +353,57 @@ class SearchCore:
         self._obs32_given = True
         return self._obs32.reshape(self.n_envs, self.n_cells)
 
+    def forecast_belief(self) -> np.ndarray:
+        """(B, C) float64: where the belief will be ``forecast_steps`` intervals ahead if no
+        look finds the target in between, by the searchers' own model (never the true
+        target): a copy of each particle cloud drifted on by the drift model (each filter's
+        weights kept), or the ring prior of that time times the survival map relaxed as it
+        will be (Poisson). Each row sums to one minus its chance of being off the grid."""
+        k = self.forecast_steps
+        s = self.scenario
+        if self.particle:  # a copy of every cloud, drifted on (a noisy drift: fixed draws)
+            cloud = self.pf.state.copy()
+            self.drift._run(cloud, self.drift.substeps(k * s.step_s), np.random.default_rng(0))
+            hist, _ = weighted_histogram(
+                self.grid, cloud.position.reshape(self.pf.batch_size, self.n_particles, 3),
+                self.pf._w)
+            out = hist.reshape(-1, self.n_cells)
+            if self.n_targets == 1:
+                return out
+            alive = ~self.found
+            per = out.reshape(self.n_envs, self.n_targets, -1) * alive[..., None]
+            return per.sum(axis=1) / np.maximum(alive.sum(axis=1), 1)[:, None]
+        lead = self.time_s + k * s.step_s
+        pmf, index, centres, centre_index, inv, ring_of, renorm, relax = (
+            self._poisson_inputs(lead))
+        if self.fixed_time:  # the rows k steps on (the kernel clips at the horizon)
+            index = centre_index = self.steps + k
+        # every look record is kept by the k relax factors still to come
+        cols = np.minimum(self.steps[:, None] + np.arange(1, k + 1), relax.shape[1] - 1)
+        rows = np.minimum(self._rows, relax.shape[0] - 1)[:, None]
+        keep = relax[rows, cols].prod(axis=1, keepdims=True)
+        out = np.empty((self.n_envs, self.n_cells))
+        kernels.poisson_step(pmf, index, centres, centre_index, inv, ring_of, renorm, keep,
+                             self.survival.copy(), self._no_look, self._no_look_factor, out,
+                             np.empty(out.shape, dtype=np.float32), np.empty(self.n_envs))
+        return out
+
+    def observed_forecast(self) -> np.ndarray:
+        """(B, C) float32 :meth:`forecast_belief`, a fresh array (the observation's
+        ``forecast`` channel)."""
+        return self.forecast_belief().astype(np.float32)
+
+    def observed_outside(self) -> np.ndarray:
+        """(B, 1) float32, a fresh array: the belief's probability that the target (any
+        undetected one, on average) is off the grid, the complement of the observed
+        belief's sum."""
+        out = self.outside
+        if self.particle and self.n_targets > 1:
+            alive = ~self.found
+            per = out.reshape(self.n_envs, self.n_targets) * alive
+            out = per.sum(axis=1) / np.maximum(alive.sum(axis=1), 1)
+        return out.astype(np.float32).reshape(self.n_envs, 1)
+
     def _obs_buffer(self, every_row: bool) -> np.ndarray:
         """The float32 buffer the kernels write next: a new one once the current one was
         handed out (a copy when only some rows will be written)."""
@@ -323,13 +420,14 @@ class SearchCore:
             kernels.particle_reset(envs, pos, self.pf._w, self.n_targets,
                                    self._no_look, self._no_look_factor,
                                    self.scenario.cell_size_m, self.nx, self.ny, self._post,
-                                   self._obs_buffer(every_row=False))
+                                   self._obs_buffer(every_row=False), self.outside)
         else:
-            pmf, pmf_index, centres, centre_index = self._poisson_inputs(self.time_s)
-            kernels.poisson_reset(envs, pmf, pmf_index, centres, centre_index,
-                                  self._inv_counts, self.survival, self._no_look,
+            pmf, pmf_index, centres, centre_index, inv, ring_of, renorm, relax = (
+                self._poisson_inputs(self.time_s))
+            kernels.poisson_reset(envs, pmf, pmf_index, centres, centre_index, inv, ring_of,
+                                  renorm, relax, self.survival, self._no_look,
                                   self._no_look_factor, self._post,
-                                  self._obs_buffer(every_row=False))
+                                  self._obs_buffer(every_row=False), self.outside)
         if self._combined is not None:
             self._combine()
 
@@ -377,13 +475,14 @@ class SearchCore:
             transit = np.hypot(ix1 - ix0, iy1 - iy0) * s.cell_size_m / self.speed_ms
             duration = s.step_s + transit.max(axis=1)
         if not self.particle:  # one compiled call: detection, Bayes, rewards
-            pmf, pmf_index, centres, centre_index = self._poisson_inputs(self.time_s + duration)
+            pmf, pmf_index, centres, centre_index, inv, ring_of, renorm, relax = (
+                self._poisson_inputs(self.time_s + duration))
             return kernels.poisson_search_step(
                 dest, duration, self.time_s, self.steps, self.sonar_cell, self.track,
                 self._targets_xy, self._times, self.target_cell, self.found, self.q,
                 self._draws, s.cell_size_m, self.nx, self.ny, s.horizon_s, pmf, pmf_index,
-                centres, centre_index, self._inv_counts, self.survival, self._post,
-                self._obs_buffer(every_row=True), s.t0_s,
+                centres, centre_index, inv, ring_of, renorm, relax, self.survival, self._post,
+                self._obs_buffer(every_row=True), self.outside, s.t0_s,
                 s.detection_reward, self.cost_per_step, s.step_s, self._expected, self.cost,
                 self.prob_success, self.elapsed, self.n_found, self._threaded,
             )
@@ -393,7 +492,8 @@ class SearchCore:
             dest, duration, self.time_s, self.steps, self.sonar_cell, self.track,
             self._targets_xy, self._times, self.target_cell, self.found, self.q, self._draws,
             s.cell_size_m, self.nx, self.ny, s.horizon_s, pos, self.pf._w,
-            self._post, self._obs_buffer(every_row=True), s.t0_s, s.detection_reward,
+            self._post, self._obs_buffer(every_row=True), self.outside, s.t0_s,
+            s.detection_reward,
             self.cost_per_step, s.step_s,
             self._expected, self.cost, self.prob_success, self.elapsed, self.n_found,
             self._threaded,
@@ -403,22 +503,22 @@ class SearchCore:
 
     # ------------------------------------------------------------------ particle filter
     def _drift_particles(self, duration: np.ndarray) -> None:
-        """Drift every cloud (one implicit step of the drift model per search interval).
+        """Drift every cloud over the step, at the scenario's ``drift_dt_s`` (the sub-steps
+        the targets were integrated with, so that the filter's motion model is theirs).
 
         Environments whose steps lasted differently, or whose filter noise must come from
         their own streams, are drifted separately.
         """
-        dt = self.scenario.step_s
         state = self.pf.state
-        if not self._noisy and self.fixed_time:  # one sub-step of t_i (advance()'s checks
+        if not self._noisy and self.fixed_time:  # the step's sub-steps (advance()'s checks
             self.drift._run(state, self._filter_dts, self._unused_rng)  # hold at setup)
         elif not self._noisy and (duration == duration[0]).all():
             # No stochastic forcing: the generator is required but never drawn from.
-            self.drift.advance(state, float(duration[0]), self._unused_rng, dt_s=dt)
+            self.drift.advance(state, float(duration[0]), self._unused_rng)
         else:
             for b in range(self.n_envs):
                 idx = np.arange(b * self._ppe, (b + 1) * self._ppe)
                 part = state.take(idx)
-                self.drift.advance(part, float(duration[b]), self.episodes[b].belief_rng, dt_s=dt)
+                self.drift.advance(part, float(duration[b]), self.episodes[b].belief_rng)
                 state.put(idx, part)
         self.pf.positions_changed()

@@ -972,14 +972,16 @@ def _new_state(buf, j, dt, floor_z):  # pragma: no cover
     vx = buf[_WX + j] * q1 + buf[_UX + j]
     vy = buf[_WY + j] * q1 + buf[_UY + j]
     vz = buf[_WZ + j] * q2
-    px = buf[_X + j] + dt * vx
-    py = buf[_Y + j] + dt * vy
     pz = buf[_Z + j] + dt * vz
     vz = min(vz, 0.0) if pz > 0.0 else vz  # the surface is a lid
     pz = 0.0 if pz > 0.0 else pz
     land = pz <= floor_z  # rest on a flat seabed
-    buf[_X + j] = px
-    buf[_Y + j] = py
+    # A particle that lands moves horizontally only until it lands: the fraction of the
+    # sub-step spent above the seabed (so a long sub-step does not overshoot the drift).
+    z0 = buf[_Z + j]
+    frac = min(max((z0 - floor_z) / (z0 - pz), 0.0), 1.0) if land and z0 > pz else 1.0
+    buf[_X + j] = buf[_X + j] + frac * (dt * vx)
+    buf[_Y + j] = buf[_Y + j] + frac * (dt * vy)
     buf[_Z + j] = floor_z if land else pz
     buf[_WX + j] = 0.0 if land else vx
     buf[_WY + j] = 0.0 if land else vy

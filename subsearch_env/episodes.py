@@ -31,7 +31,8 @@ from numba import njit
 from numpy.random import PCG64, Generator, SeedSequence
 from numpy.random.bit_generator import ISpawnableSeedSequence
 
-from .drift import DriftModel, vehicle_rows
+from .drift import DriftModel, DriftState, vehicle_rows
+from .ensemble import ENSEMBLE_SIZE, ensemble_uniforms, relax_factors, ring_pmf
 from .grid import Grid
 from .pcg64 import pcg64_doubles
 from .scenario import EPISODE_DRAWS, Scenario
@@ -156,13 +157,14 @@ class _Batch:
     """The arrays of E episodes simulated together (one row each) and their streams."""
 
     __slots__ = ("template", "values", "times_s", "xy", "cells", "draws", "vehicles",
-                 "n_targets", "requests", "words")
+                 "n_targets", "requests", "words", "rings", "relax")
 
     def __init__(self, template, values, times_s, xy, cells, draws, vehicles, n_targets,
-                 requests, words) -> None:
+                 requests, words, rings=None, relax=None) -> None:
         self.template, self.values, self.times_s = template, values, times_s
         self.xy, self.cells, self.draws, self.vehicles = xy, cells, draws, vehicles
         self.n_targets, self.requests, self.words = n_targets, requests, words
+        self.rings, self.relax = rings, relax
 
 
 class Episode:
@@ -176,6 +178,9 @@ class Episode:
         forecast_xy: (n_times, 2) drift forecast without perturbation (Poisson centre).
         forecast_cells: (n_times, 2) int64 cell indices (ix, iy) of the forecast, clipped
             to the grid (``Grid.nearest_cell``).
+        ring_pmf: (n + 1, n_k) the calibrated ring prior at t0 + k t_i (``poisson_form =
+            "ensemble"``, :mod:`subsearch_env.ensemble`; else None).
+        relax: (n + 1,) the share of the look record kept into each interval (likewise).
         detect_draws: (n, n_targets, n_sonars) uniforms: a look of sonar k at target j
             in step i (1-based) succeeds when ``detect_draws[i - 1, j, k] < q``.
         sonar_start_m: (2,) where the sonars start.
@@ -211,6 +216,14 @@ class Episode:
     @property
     def forecast_cells(self) -> np.ndarray:
         return self._batch.cells[self._i]
+
+    @property
+    def ring_pmf(self) -> np.ndarray | None:
+        return None if self._batch.rings is None else self._batch.rings[self._i]
+
+    @property
+    def relax(self) -> np.ndarray | None:
+        return None if self._batch.relax is None else self._batch.relax[self._i]
 
     @property
     def detect_draws(self) -> np.ndarray:
@@ -262,6 +275,7 @@ class EpisodeBank:
         # The drift sub-steps of each sampling interval (what advance() would compute).
         self._substeps = [drift.substeps(float(gap)) for gap in np.diff(self.times_s)]
         self._stochastic = scenario.diffusivity_m2s > 0 or scenario.perturbation_correlation_s > 0
+        self._ensemble = scenario.belief_mode == "poisson" and scenario.poisson_form == "ensemble"
         self._no_noise = np.random.default_rng(0)  # required by the drift, never drawn from
         self._entropy = [0] * n_streams
         self._next = [0] * n_streams
@@ -318,6 +332,21 @@ class EpisodeBank:
             self._left[s] += size
             i += size
 
+    def _place(self, xy: np.ndarray, vehicles: np.ndarray, values) -> None:
+        """``grid_placement="forecast"``: translate each episode (in place) so that the
+        forecast's path over the search window (its bounding box) is centred on the grid;
+        the sonar's start, shifted too, is clipped to the grid."""
+        path = xy[:, self.n_targets, 1:]  # (E, n + 1, 2): the forecast at t0 .. horizon
+        centre = 0.5 * (path.min(axis=1) + path.max(axis=1))
+        width, height = self.scenario.extent_m
+        shift = np.array([0.5 * width, 0.5 * height]) - centre  # (E, 2)
+        xy += shift[:, None, None, :]
+        vehicles[:, 0:2] += shift
+        values.position[:, 0:2] += shift
+        start = values.sonar_start + shift
+        np.clip(start[:, 0], 0.0, width, out=values.sonar_start[:, 0])
+        np.clip(start[:, 1], 0.0, height, out=values.sonar_start[:, 1])
+
     def _seed_words(self, requests: list[tuple[int, int, int]]) -> np.ndarray:
         """The PCG64 seed words (E, 2, 4) of the requested episodes' EPISODE and BELIEF
         streams, ``SeedSequence(entropy, spawn_key=(j, k))``, computed for the whole batch
@@ -345,6 +374,7 @@ class EpisodeBank:
         E, T, K = len(requests), self.n_targets, self.n_sonars
         H, s = self.scenario.horizon_steps, self.scenario
         per = T + 1  # the targets and, last, the forecast particle (no perturbation)
+        M = ENSEMBLE_SIZE if self._ensemble else 0  # the ensemble, after all of them
         words = self._seed_words(requests)
         # Each episode's stream, in order: its scenario's draws, its particles'
         # perturbations (per speeds, then per headings), its detection uniforms (then,
@@ -356,21 +386,42 @@ class EpisodeBank:
         vehicles = vehicle_rows(s, values)
         state = self.drift.states_from_rows(vehicles, per, u[:, n_sample : n_sample + 2 * per])
         state.perturbation[per - 1 :: per] = 0.0
+        if M:
+            state = DriftState.concatenate(
+                [state, self.drift.states_from_rows(vehicles, M, ensemble_uniforms(E))]
+            )
         draws = u[:, n_sample + 2 * per :].reshape(E, H, T, K)
         if self._stochastic:
             noise_rng = _LazyStreams(requests[0][1], requests[0][2], words[0]).get(EPISODE)
             noise_rng.bit_generator.advance(n_draws)  # past the doubles drawn above
         else:
             noise_rng = self._no_noise
-        xy = np.empty((E, per, len(self.times_s), 2))
-        xy[:, :, 0] = state.position[:, :2].reshape(E, per, 2)
+        xy = np.empty((E, per + M, len(self.times_s), 2))
+        n_main = E * per
+
+        def sample(k: int) -> None:  # particles by episode: its own, then its ensemble
+            pos = state.position
+            xy[:, :per, k] = pos[:n_main, :2].reshape(E, per, 2)
+            if M:
+                xy[:, per:, k] = pos[n_main:, :2].reshape(E, M, 2)
+
+        sample(0)
         run = self.drift._run  # what advance() does after its argument checks
         for k, dts in enumerate(self._substeps, start=1):
             run(state, dts, noise_rng)
-            xy[:, :, k] = state.position[:, :2].reshape(E, per, 2)
+            sample(k)
             if state.resting.all():  # nothing moves or draws any more (drift module doc)
                 xy[:, :, k + 1 :] = xy[:, :, k, None]
                 break
+        if s.grid_placement == "forecast":
+            self._place(xy, vehicles, values)
         cells = np.stack(self.grid.nearest_cell(xy[:, T, :, 0], xy[:, T, :, 1]), axis=-1)
+        rings = relax = None
+        if M:  # the calibrated ring prior at the search-interval boundaries (t0 ...)
+            ens = xy[:, per:, 1:]
+            rings = ring_pmf(ens, cells[:, 1:], s.cell_size_m, self.grid.nx + self.grid.ny - 1)
+            relax = relax_factors(ens, s.cell_size_m)
+            xy = np.ascontiguousarray(xy[:, :per])
         # Each episode's arrays are contiguous views of its row of the batch.
-        return _Batch(s, values, self.times_s, xy, cells, draws, vehicles, T, requests, words)
+        return _Batch(s, values, self.times_s, xy, cells, draws, vehicles, T, requests, words,
+                      rings, relax)

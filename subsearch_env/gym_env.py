@@ -21,7 +21,8 @@ from .spaces import (
 
 def build_core(scenario, n_envs: int, n_sonars: int, kwargs: dict[str, Any]) -> SearchCore:
     """Split env keyword arguments into core options and scenario overrides."""
-    core_keys = ("action_mode", "reward_mode", "travel_cost", "equipment", "n_targets")
+    core_keys = ("action_mode", "reward_mode", "travel_cost", "equipment", "n_targets",
+                 "forecast_steps")
     core_kw = {k: kwargs.pop(k) for k in core_keys if k in kwargs}
     scn = load_scenario(scenario, **kwargs)
     return SearchCore(scn, n_envs=n_envs, n_sonars=n_sonars, **core_kw)
@@ -103,9 +104,20 @@ class SubSearchEnv(gym.Env):
 
     | Key        | Shape    | Min | Max | Meaning                                             |
     |------------|----------|-----|-----|-----------------------------------------------------|
-    | `belief`   | (nx*ny,) | 0   | 1   | probability of the target in each cell (sums to 1)  |
+    | `belief`   | (nx*ny,) | 0   | 1   | probability of the target in each cell              |
     | `position` | (2,)     | 0   | 1   | sonar cell centre (x / width, y / height)           |
     | `time`     | (1,)     | 0   | 1   | fraction of the search window elapsed               |
+    | `outside`  | (1,)     | 0   | 1   | probability that the target is off the grid         |
+    | `forecast` | (nx*ny,) | 0   | 1   | the belief k steps ahead if no look finds the target |
+
+    ``belief`` and ``outside`` sum to 1: the belief is a probability over the grid and the
+    sea around it (the paper's Poisson form, renormalised over the grid, has ``outside``
+    0). Its predicted chance of each look, ``belief[cell] * q``, matches the observed
+    frequency on the benchmark (``subsearch calibration``). ``forecast`` is present only
+    with ``forecast_steps=k > 0``: where the belief will be after k more search intervals
+    without a detection, by the searcher's own model (a copy of the filter's particles
+    drifted on by the drift model; the Poisson belief's ring prior of that time times its
+    relaxed survival map), never the true target. ``time`` tells the time left.
 
     ``belief`` is indexed by the flat cell label N_g = ix + nx * iy (eq 1), the same labels
     as ``cell`` actions; ``belief.reshape(ny, nx)[iy, ix]`` is cell (ix, iy), rows from the
@@ -148,17 +160,26 @@ class SubSearchEnv(gym.Env):
     | `action_mode`  | `"move"`      | `"move"` or `"cell"`                                 |
     | `reward_mode`  | `"sparse"`    | `"sparse"` or `"expected"`                           |
     | `travel_cost`  | `True`        | charge transit time in `cell` mode                   |
+    | `forecast_steps` | `0`         | k > 0 adds the `forecast` observation, k steps ahead |
     | `equipment`    | scenario's    | catalog key of the sonar's platform (list of one)    |
     | `render_mode`  | `None`        | `"rgb_array"` or `"human"`                           |
     | `**overrides`  |               | any `Scenario` field, e.g. `belief_mode="particle"`  |
 
     ```python
     import gymnasium as gym
-    env = gym.make("subsearch_env:subsearch/SubSearch-v0", scenario="paper-drift")
+    env = gym.make("subsearch_env:subsearch/SubSearch-v1", scenario="paper-drift")
     ```
 
     ## Version History
 
+    * v1: a calibrated benchmark. The ``benchmark`` preset places each episode's search
+      area on the drift forecast (``grid_placement="forecast"``), integrates the drift at
+      the search interval for the targets and the filter alike, covers 12 h (24 steps)
+      with weaker deep currents, and observes a particle-filter belief
+      (``belief_mode="particle"``, lattice-sampled clouds). ``belief`` is now the
+      probability of each cell (it sums to 1 - ``outside``) and the new ``outside`` key
+      is the belief's probability that the target is off the grid. The Poisson belief
+      gains ``poisson_form="ensemble"`` (calibrated by the episode's drift ensemble).
     * v0: initial version.
     """
 
@@ -180,11 +201,15 @@ class SubSearchEnv(gym.Env):
 
     def _obs(self) -> dict[str, np.ndarray]:
         c = self.core
-        return {
+        obs = {
             "belief": c.observed_belief()[0],
             "position": c.cell_xy[c.sonar_cell[0, 0]].copy(),
             "time": elapsed_fraction(c)[0],
+            "outside": c.observed_outside()[0],
         }
+        if c.forecast_steps:
+            obs["forecast"] = c.observed_forecast()[0]
+        return obs
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

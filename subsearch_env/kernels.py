@@ -15,22 +15,36 @@ from numba import njit, prange
 
 @njit(cache=True, nogil=True)
 def poisson_step(  # pragma: no cover
-    pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out,
-    obs_out,
+    pmf, pmf_index, centres, centre_index, inv_counts, ring_of, renormalise, relax, survival,
+    dest, factor, belief_out, obs_out, outside_out,
 ):
-    """Eq 4 prior times the survival map, then this step's looks (Bayes), per environment.
+    """The ring prior (eq 4, or its ensemble form) times the survival map, then this step's
+    looks (Bayes), per environment.
 
     Args:
-        pmf: (R, n_k) Poisson pmf rows (any positive scale); env b uses row
-            ``min(pmf_index[b], R - 1)``.
+        pmf: (P, R, n_k) ring pmf rows (any positive scale when ``renormalise``), P = 1
+            (shared) or B; env b uses row ``min(pmf_index[b], R - 1)`` of its table.
         centres: (B, S, 2) int64 centre cells (ix, iy); env b uses
             ``centres[b, min(centre_index[b], S - 1)]``.
-        inv_counts: (ny, nx, n_k) 1 / N_k for every centre (0 where N_k = 0).
+        inv_counts: (ny, nx, n_k) 1 / N_k for every centre (0 where N_k = 0): the cells of
+            ring k inside the grid (eq 4), or of the whole ring (its part off the grid is
+            then the mass outside the grid).
+        ring_of: (ny, nx) int64 ring k of the offset (|dy|, |dx|) from the centre:
+            ``dy + dx`` for the paper's Manhattan rings.
+        renormalise: divide each pmf row by its sum over the rings that have cells
+            (eq 4: the mass of rings that do not fit is dropped); otherwise the rows are
+            probabilities as they are.
+        relax: (P2, R2) float64 (P2 = 1 or B, indexed as ``pmf``): the share of each
+            cell's record of past looks, 1 - survival, kept when the step begins (1: all
+            of it, the paper's stationary target; less: the target may have moved in).
         survival: (B, C) float64 product of (1 - q) over past looks; updated in place.
         dest: (B, K) int64 cells looked at this step.
         factor: (B, K) float64 (1 - q) of each look (1: no look).
-        belief_out: (B, C) float64, receives the posterior after the looks.
+        belief_out: (B, C) float64, receives the posterior probability of each cell after
+            the looks (summing to 1 - outside).
         obs_out: (B, C) float32, receives it too (the observation's dtype).
+        outside_out: (B,) float64, receives the posterior probability that the target is
+            off the grid (the prior's mass outside, never searched).
 
     Returns:
         (B,) float64 probability, under the predicted belief, that this step's looks detect
@@ -41,14 +55,15 @@ def poisson_step(  # pragma: no cover
     w = np.empty(inv_counts.shape[2])
     for b in range(n_env):
         swept[b] = _poisson_env(b, pmf, pmf_index, centres, centre_index, inv_counts,
-                                survival, dest, factor, belief_out, obs_out, w)
+                                ring_of, renormalise, relax, survival, dest, factor, belief_out,
+                                obs_out, outside_out, w)
     return swept
 
 
 @njit(cache=True, nogil=True, parallel=True)
 def poisson_step_threads(  # pragma: no cover
-    pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out,
-    obs_out,
+    pmf, pmf_index, centres, centre_index, inv_counts, ring_of, renormalise, relax, survival,
+    dest, factor, belief_out, obs_out, outside_out,
 ):
     """:func:`poisson_step` with the environments shared among the cores (for batches)."""
     n_env = survival.shape[0]
@@ -56,44 +71,61 @@ def poisson_step_threads(  # pragma: no cover
     for b in prange(n_env):
         w = np.empty(inv_counts.shape[2])
         swept[b] = _poisson_env(b, pmf, pmf_index, centres, centre_index, inv_counts,
-                                survival, dest, factor, belief_out, obs_out, w)
+                                ring_of, renormalise, relax, survival, dest, factor, belief_out,
+                                obs_out, outside_out, w)
     return swept
 
 
 @njit(cache=True, nogil=True)
 def _poisson_env(  # pragma: no cover
-    b, pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out,
-    obs_out, w,
+    b, pmf, pmf_index, centres, centre_index, inv_counts, ring_of, renormalise, relax,
+    survival, dest, factor, belief_out, obs_out, outside_out, w,
 ):
     """Environment b of :func:`poisson_step` (``w``: a scratch row of n_k)."""
     n_cells = survival.shape[1]
     ny, nx, n_k = inv_counts.shape
-    row = pmf[min(pmf_index[b], pmf.shape[0] - 1)]
+    bi = np.int64(b)  # (a prange index is unsigned: mixed with signed ints it turns float)
+    table = pmf[min(bi, pmf.shape[0] - 1)]  # (one table for all, or one per env)
+    row = table[min(pmf_index[b], table.shape[0] - 1)]
+    keep_row = relax[min(bi, relax.shape[0] - 1)]
+    keep = keep_row[min(pmf_index[b], keep_row.shape[0] - 1)]
     centre = centres[b, min(centre_index[b], centres.shape[1] - 1)]
     cx, cy = centre[0], centre[1]
     inv = inv_counts[cy, cx]
-    # eq 4 per distance k: Poisson(k) / N_k, renormalised over the distances on the grid
-    norm = 0.0
-    for k in range(n_k):
-        if inv[k] > 0.0:
-            norm += row[k]
+    # ring k: pmf(k) / N_k per cell (eq 4: renormalised over the rings on the grid)
+    norm = 1.0
+    if renormalise:
+        norm = 0.0
+        for k in range(n_k):
+            if inv[k] > 0.0:
+                norm += row[k]
     for k in range(n_k):
         w[k] = row[k] * inv[k] / norm
     out = belief_out[b]
     s_b = survival[b]
+    on_grid = 0.0  # the prior's mass on the grid
     total = 0.0  # unnormalised prior x survival, written straight into the output row
     for iy in range(ny):
-        dy = abs(iy - cy)
+        rings = ring_of[abs(iy - cy)]
         base = iy * nx
         for ix in range(nx):
-            u = w[dy + abs(ix - cx)] * s_b[base + ix]
+            p = w[rings[abs(ix - cx)]]
+            s = s_b[base + ix]
+            if keep != 1.0:
+                s = 1.0 - (1.0 - s) * keep
+                s_b[base + ix] = s
+            on_grid += p
+            u = p * s
             out[base + ix] = u
             total += u
-    if not total > 0.0:  # every cell with prior mass was searched with q = 1: the prior
+    outside = max(1.0 - on_grid, 0.0) if not renormalise else 0.0
+    if not total > 0.0 and not outside > 0.0:
+        # every cell with prior mass was searched with q = 1: the prior
         for iy in range(ny):
             for ix in range(nx):
-                out[iy * nx + ix] = w[abs(iy - cy) + abs(ix - cx)]
-        total = 1.0
+                out[iy * nx + ix] = w[ring_of[abs(iy - cy), abs(ix - cx)]]
+        total = on_grid
+    total += outside
     removed = _apply_looks(out, s_b, dest[b], factor[b])  # unnormalised mass removed
     swept = removed / total
     left = total - removed
@@ -101,10 +133,12 @@ def _poisson_env(  # pragma: no cover
         scale = 1.0 / left
         for c in range(n_cells):
             out[c] *= scale
+        outside_out[b] = outside * scale
     else:  # the looks covered all the mass: show the prior
         for iy in range(ny):
             for ix in range(nx):
-                out[iy * nx + ix] = w[abs(iy - cy) + abs(ix - cx)]
+                out[iy * nx + ix] = w[ring_of[abs(iy - cy), abs(ix - cx)]]
+        outside_out[b] = outside
     out32 = obs_out[b]
     for c in range(n_cells):
         out32[c] = out[c]
@@ -113,16 +147,17 @@ def _poisson_env(  # pragma: no cover
 
 @njit(cache=True, nogil=True)
 def poisson_reset(  # pragma: no cover
-    envs, pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out,
-    obs_out,
+    envs, pmf, pmf_index, centres, centre_index, inv_counts, ring_of, renormalise, relax,
+    survival, dest, factor, belief_out, obs_out, outside_out,
 ):
     """The first belief of the environments ``envs``: survival 1 (no look yet) and the
-    eq 4 prior (:func:`poisson_step`'s per-environment body with ``factor`` all ones)."""
+    ring prior (:func:`poisson_step`'s per-environment body with ``factor`` all ones)."""
     w = np.empty(inv_counts.shape[2])
     for b in envs:
         survival[b, :] = 1.0
-        _poisson_env(b, pmf, pmf_index, centres, centre_index, inv_counts, survival, dest,
-                     factor, belief_out, obs_out, w)
+        _poisson_env(b, pmf, pmf_index, centres, centre_index, inv_counts, ring_of,
+                     renormalise, relax, survival, dest, factor, belief_out, obs_out,
+                     outside_out, w)
 
 
 @njit(cache=True, nogil=True)
@@ -190,7 +225,7 @@ def reset_state(  # pragma: no cover
 
 @njit(cache=True, nogil=True)
 def particle_step(  # pragma: no cover
-    pos, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out
+    pos, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out, outside_out
 ):
     """Reweight particle filters by this step's looks and histogram them onto the grid.
 
@@ -201,9 +236,10 @@ def particle_step(  # pragma: no cover
             particle's cell, renormalised; a filter left with no weight keeps zeros).
         targets: number of filters per environment (filter r belongs to env r // targets).
         dest, factor: (B, K) looked-at cells and their (1 - q).
-        belief_out: (R, C) float64, the reweighted histogram normalised over the grid
-            (uniform when no weight is on the grid, ``belief.ParticleBelief``'s default).
+        belief_out: (R, C) float64, the reweighted histogram: the probability of each cell
+            (summing to 1 - outside; uniform when no weight is left, a depleted filter).
         obs_out: (R, C) float32, receives it too.
+        outside_out: (R,) float64, receives the weight off the grid.
 
     Returns:
         swept (R,): the probability that this step's looks detected the target (the weight,
@@ -215,13 +251,13 @@ def particle_step(  # pragma: no cover
     scratch = np.empty((2, n_part))
     for r in range(n_rows):
         swept[r], ess[r] = _particle_row(r, pos, weights, targets, dest, factor, cell_size,
-                                         nx, ny, belief_out, obs_out, scratch)
+                                         nx, ny, belief_out, obs_out, outside_out, scratch)
     return swept, ess
 
 
 @njit(cache=True, nogil=True, parallel=True)
 def particle_step_threads(  # pragma: no cover
-    pos, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out
+    pos, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out, outside_out
 ):
     """:func:`particle_step` with the filters shared among the cores (for batches)."""
     n_rows, n_part = weights.shape
@@ -230,13 +266,14 @@ def particle_step_threads(  # pragma: no cover
     for r in prange(n_rows):
         scratch = np.empty((2, n_part))
         swept[r], ess[r] = _particle_row(r, pos, weights, targets, dest, factor, cell_size,
-                                         nx, ny, belief_out, obs_out, scratch)
+                                         nx, ny, belief_out, obs_out, outside_out, scratch)
     return swept, ess
 
 
 @njit(cache=True, nogil=True)
 def particle_reset(  # pragma: no cover
-    envs, pos, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out
+    envs, pos, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out,
+    outside_out,
 ):
     """The first belief of the fresh clouds of ``envs``: equal weights and their
     histograms (:func:`particle_step`'s per-filter body with ``factor`` all ones)."""
@@ -246,12 +283,13 @@ def particle_reset(  # pragma: no cover
         for r in range(b * targets, (b + 1) * targets):
             weights[r, :] = 1.0 / n_part
             _particle_row(r, pos, weights, targets, dest, factor, cell_size, nx, ny,
-                          belief_out, obs_out, scratch)
+                          belief_out, obs_out, outside_out, scratch)
 
 
 @njit(cache=True, nogil=True)
 def _particle_row(  # pragma: no cover
-    r, pos, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out, scratch
+    r, pos, weights, targets, dest, factor, cell_size, nx, ny, belief_out, obs_out,
+    outside_out, scratch
 ):
     """Filter r of :func:`particle_step`: (swept, ess). ``scratch``: (2, n) float64.
 
@@ -292,6 +330,7 @@ def _particle_row(  # pragma: no cover
         for c in range(n_cells):
             out[c] = 1.0 / n_cells
             out32[c] = 1.0 / n_cells
+        outside_out[r] = 0.0
         return swept, 0.0
     inv_total = 1.0 / total
     sq = 0.0
@@ -306,15 +345,9 @@ def _particle_row(  # pragma: no cover
         if lab >= 0.0:
             out[int(lab)] += w_row[p]
             on_grid += w_row[p]
-    if on_grid > 0.0:
-        for c in range(n_cells):
-            v = out[c] / on_grid
-            out[c] = v
-            out32[c] = v
-    else:
-        for c in range(n_cells):
-            out[c] = 1.0 / n_cells
-            out32[c] = 1.0 / n_cells
+    for c in range(n_cells):
+        out32[c] = out[c]
+    outside_out[r] = max(1.0 - on_grid, 0.0)
     return swept, 1.0 / sq
 
 
@@ -428,8 +461,8 @@ def settle_step(  # pragma: no cover
 def poisson_search_step(  # pragma: no cover
     dest, duration, clock, steps, sonar_cell, track, targets_xy, times, target_cell, found, q,
     draws, cell_size, nx, ny, horizon_s, pmf, pmf_index, centres, centre_index, inv_counts,
-    survival, belief_out, obs_out, t0, detection_reward, cost_per_step, step_s, expected, cost,
-    prob_success, elapsed, n_found, threaded,
+    ring_of, renormalise, relax, survival, belief_out, obs_out, outside_out, t0, detection_reward,
+    cost_per_step, step_s, expected, cost, prob_success, elapsed, n_found, threaded,
 ):
     """One step with the Poisson belief: :func:`advance_and_detect`, :func:`poisson_step`
     (``threaded``: :func:`poisson_step_threads`) and :func:`settle_step` in one call.
@@ -442,13 +475,13 @@ def poisson_search_step(  # pragma: no cover
     # (pmf_index and centre_index may be ``steps`` itself: they are read after the advance)
     if threaded:
         swept = poisson_step_threads(
-            pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out,
-            obs_out,
+            pmf, pmf_index, centres, centre_index, inv_counts, ring_of, renormalise, relax,
+            survival, dest, factor, belief_out, obs_out, outside_out,
         )
     else:
         swept = poisson_step(
-            pmf, pmf_index, centres, centre_index, inv_counts, survival, dest, factor, belief_out,
-            obs_out,
+            pmf, pmf_index, centres, centre_index, inv_counts, ring_of, renormalise, relax,
+            survival, dest, factor, belief_out, obs_out, outside_out,
         )
     rewards, terminated, truncated = settle_step(
         swept.reshape(-1, 1), alive, detected, duration, clock, t0, horizon_s,
@@ -461,8 +494,9 @@ def poisson_search_step(  # pragma: no cover
 @njit(cache=True, nogil=True)
 def particle_search_step(  # pragma: no cover
     dest, duration, clock, steps, sonar_cell, track, targets_xy, times, target_cell, found, q,
-    draws, cell_size, nx, ny, horizon_s, pos, weights, belief_out, obs_out, t0, detection_reward,
-    cost_per_step, step_s, expected, cost, prob_success, elapsed, n_found, threaded,
+    draws, cell_size, nx, ny, horizon_s, pos, weights, belief_out, obs_out, outside_out, t0,
+    detection_reward, cost_per_step, step_s, expected, cost, prob_success, elapsed, n_found,
+    threaded,
 ):
     """One step with the particle belief (the clouds already drifted to the new time):
     :func:`advance_and_detect`, :func:`particle_step` (``threaded``:
@@ -476,13 +510,14 @@ def particle_search_step(  # pragma: no cover
     n_tgt = found.shape[1]
     if threaded:
         swept, ess = particle_step_threads(pos, weights, n_tgt, dest, factor, cell_size, nx,
-                                           ny, belief_out, obs_out)
+                                           ny, belief_out, obs_out, outside_out)
     else:
         swept, ess = particle_step(pos, weights, n_tgt, dest, factor, cell_size, nx, ny,
-                                   belief_out, obs_out)
+                                   belief_out, obs_out, outside_out)
     rewards, terminated, truncated = settle_step(
         swept.reshape(-1, n_tgt), alive, detected, duration, clock, t0, horizon_s,
         detection_reward, cost_per_step, step_s, expected, found, cost, prob_success,
         elapsed, n_found,
     )
     return rewards, terminated, truncated, detected, ess
+

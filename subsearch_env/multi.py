@@ -29,7 +29,7 @@ from .spaces import (
     observation_space,
 )
 
-ENV_ID = "subsearch/MultiSonar-v0"
+ENV_ID = "subsearch/MultiSonar-v1"
 AGENT_PREFIX = "sonar"
 
 
@@ -90,11 +90,18 @@ class TeamObserver:
         frac = np.minimum(np.maximum((c.time_s - self._t0) / self._window, 0.0), 1.0)
         time = np.empty((B, K, 1), dtype=np.float32)
         time[:] = frac[:, None, None]
+        outside = np.empty((B, K, 1), dtype=np.float32)
+        outside[:] = c.observed_outside()[:, None, :]
         obs = {
             "belief": belief,
             "position": self._cell_xy[c.sonar_cell[:, self.order]],
             "time": time,
+            "outside": outside,
         }
+        if c.forecast_steps:
+            forecast = np.empty((B, K, c.n_cells), dtype=np.float32)
+            forecast[:] = c.observed_forecast()[:, None, :]
+            obs["forecast"] = forecast
         if self.target_channels:
             per = np.empty((B, K, c.n_targets, c.n_cells), dtype=np.float32)
             per[:] = (c.target_belief * ~c.found[..., None])[:, None]
@@ -134,7 +141,7 @@ class MultiSonarEnv(ParallelEnv):
 
     | Import             | `from subsearch_env import parallel_env` (AEC: `env`)       |
     |--------------------|--------------------------------------------------------------|
-    | Registry id        | `subsearch/MultiSonar-v0` (`pettingzoo.make("parallel", id)`) |
+    | Registry id        | `subsearch/MultiSonar-v1` (`pettingzoo.make("parallel", id)`) |
     | Actions            | Discrete                                                     |
     | Parallel API       | Yes                                                          |
     | Manual Control     | No                                                           |
@@ -142,7 +149,7 @@ class MultiSonarEnv(ParallelEnv):
     | Agents             | K = `n_sonars` (default 2)                                   |
     | Action Shape       | () (one integer per agent)                                   |
     | Action Values      | Discrete(9) (`move`) or Discrete(nx*ny) (`cell`)             |
-    | Observation Shape  | Dict: `belief` (nx*ny,), `position` (K, 2), `time` (1,)     |
+    | Observation Shape  | Dict: `belief` (nx*ny,), `position` (K, 2), `time`, `outside` |
     | Observation Values | [0, 1], float32                                              |
     | State Shape        | (nx*ny + 2K + 1,)                                            |
     | State Values       | [0, 1], float32                                              |
@@ -184,6 +191,8 @@ class MultiSonarEnv(ParallelEnv):
     | `belief`        | (nx*ny,)   | 0   | 1   | combined belief (mean over undetected targets) |
     | `position`      | (K, 2)     | 0   | 1   | cell centres (x/width, y/height), own first    |
     | `time`          | (1,)       | 0   | 1   | fraction of the search window elapsed          |
+    | `outside`       | (1,)       | 0   | 1   | belief's probability the target is off the grid|
+    | `forecast`      | (nx*ny,)   | 0   | 1   | belief k steps ahead, no detection (optional)  |
     | `target_belief` | (T, nx*ny) | 0   | 1   | each target's belief, 0 once found (optional)  |
 
     ``position`` row 0 is the agent's own sonar, rows 1..K-1 the others in index order.
@@ -245,6 +254,14 @@ class MultiSonarEnv(ParallelEnv):
 
     ## Version History
 
+    * v1: a calibrated benchmark. The ``benchmark`` preset places each episode's search
+      area on the drift forecast (``grid_placement="forecast"``), integrates the drift at
+      the search interval for the targets and the filter alike, covers 12 h (24 steps)
+      with weaker deep currents, and observes a particle-filter belief
+      (``belief_mode="particle"``, lattice-sampled clouds). ``belief`` is now the
+      probability of each cell (it sums to 1 - ``outside``) and the new ``outside`` key
+      is the belief's probability that the target is off the grid. The Poisson belief
+      gains ``poisson_form="ensemble"`` (calibrated by the episode's drift ensemble).
     * v0: initial version.
     """
 

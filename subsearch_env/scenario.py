@@ -50,6 +50,8 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 BELIEF_MODES = ("poisson", "particle")
+GRID_PLACEMENTS = ("fixed", "forecast")
+POISSON_FORMS = ("paper", "ensemble")
 DETECTION_MODELS = ("definite", "exponential")
 PROFILES = ("ionian",)
 
@@ -139,8 +141,21 @@ class Scenario:
     'particle': a particle filter (predict with the drift model, weight by non-detection)."""
     poisson_mp: float = 0.2
     """m_p of eq 5: lambda(t) = m_p + ln(t / t0)."""
+    poisson_form: str = "paper"
+    """The ring prior of the Poisson belief. ``"paper"``: eq 4-5 as printed (Poisson over
+    Manhattan rings with lambda(t), renormalised over the grid, the searched cells'
+    survival kept forever). ``"ensemble"``: calibrated by the episode's drift ensemble
+    (:mod:`subsearch_env.ensemble`): the fraction of the ensemble in each Euclidean ring
+    around the forecast, spread over the whole ring so that the mass off the grid is kept
+    as the chance that the target is outside; the survival map relaxes toward the prior
+    at the rate at which the ensemble leaves a cell."""
     resample_threshold: float = 0.5
     """Resample the particle filter when ESS / N falls below this fraction."""
+    resample_jitter: float = 0.0
+    """Bandwidth h of the kernel jitter after each resampling (regularised particle
+    filter, Liu & West shrinkage keeping each cloud's mean and variance), as a fraction of
+    the cloud's spread in position and current perturbation; 0: plain resampling, whose
+    duplicates never separate again when the drift has no noise of its own."""
 
     # --- detection and equipment ---------------------------------------------------------
     detection_model: str = "definite"
@@ -164,6 +179,15 @@ class Scenario:
     random_sonar_distance_m: tuple[float, float] = (0.0, 0.0)
     """Distance of the sonar's start from the last known position (uniform, heading
     uniform, clipped to the grid): the search ship arrives from elsewhere."""
+
+    grid_placement: str = "fixed"
+    """Where the search area lies. ``"fixed"``: the local frame as given (the grid's
+    south-west corner at the origin). ``"forecast"``: as a search planner places it, each
+    episode is translated so that the drift forecast's path over the search window
+    [t0, t0 + n t_i] (the centre of its bounding box) lies at the grid's centre; the
+    targets, the last known position and the sonar's start move with it (the sonar's
+    start is then clipped to the grid). Only for a uniform ocean (no ``current_file`` or
+    ``bathymetry_file``), where a translation changes nothing of the drift."""
 
     # --- searchers -----------------------------------------------------------------------
     sonar_start_m: tuple[float, float] | None = None
@@ -403,6 +427,8 @@ _COERCE = {
     "profile": _as_str,
     "belief_mode": _as_str,
     "detection_model": _as_str,
+    "grid_placement": _as_str,
+    "poisson_form": _as_str,
     "grid_shape": _as_tuple(2, int),
     "initial_position_m": _as_tuple(3, float),
     "initial_velocity_ms": _as_tuple(3, float),
@@ -428,7 +454,8 @@ _COERCE = {
             "cell_size_m t0_s step_s drift_dt_s mass_excess volume_m3 drag_coefficient "
             "frontal_area_m2 added_mass_coefficient perturbation_correlation_s "
             "diffusivity_m2s latitude_deg longitude_deg seabed_depth_m poisson_mp "
-            "resample_threshold detection_reward cost_weight random_position_radius_m"
+            "resample_threshold resample_jitter detection_reward cost_weight "
+            "random_position_radius_m"
         ).split()
     },
 }
@@ -498,6 +525,7 @@ def _validate(s: Scenario) -> None:
     _choice("belief_mode", s.belief_mode, BELIEF_MODES)
     _in_range("poisson_mp", s.poisson_mp, 0.0, 100.0, lo_open=True)
     _in_range("resample_threshold", s.resample_threshold, 0.0, 1.0)
+    _in_range("resample_jitter", s.resample_jitter, 0.0, 1.0, hi_open=True)
     _choice("detection_model", s.detection_model, DETECTION_MODELS)
     _in_range("detection_reward", s.detection_reward, 0.0, 1e6)
     _in_range("cost_weight", s.cost_weight, 0.0, 1e6)
@@ -511,6 +539,15 @@ def _validate(s: Scenario) -> None:
     if s.sonar_start_m is not None:
         _in_range("sonar_start_m[0]", s.sonar_start_m[0], 0.0, width)
         _in_range("sonar_start_m[1]", s.sonar_start_m[1], 0.0, height)
+    _choice("grid_placement", s.grid_placement, GRID_PLACEMENTS)
+    _choice("poisson_form", s.poisson_form, POISSON_FORMS)
+    if s.grid_placement == "forecast":
+        for name in ("current_file", "bathymetry_file"):
+            if getattr(s, name) is not None:
+                raise ValueError(
+                    f"grid_placement='forecast' with {name}={getattr(s, name)!r}: a placed "
+                    "search area needs a uniform ocean (use grid_placement='fixed')"
+                )
     _check_equipment(s.equipment)
 
 

@@ -16,16 +16,22 @@ def observation_space(core: SearchCore, n_positions: int | None = None) -> space
     because SB3's policies take 1-D vectors or images);
     ``position``: the sonar's cell centre, normalised to [0, 1] as (x, y); with
     ``n_positions`` the (n, 2) positions of all sonars, the observer's first;
-    ``time``: fraction of the search window elapsed, (t - t0) / (horizon - t0).
+    ``time``: fraction of the search window elapsed, (t - t0) / (horizon - t0);
+    ``outside``: the belief's probability that the target is off the grid (``belief``
+    sums to 1 - outside); with the core's ``forecast_steps`` k > 0, ``forecast``: (ny * nx,)
+    the belief k search intervals ahead if no look finds the target in between
+    (:meth:`~subsearch_env.core.SearchCore.forecast_belief`).
     """
     shape = (2,) if n_positions is None else (n_positions, 2)
-    return spaces.Dict(
-        {
-            "belief": spaces.Box(0.0, 1.0, (core.n_cells,), np.float32),
-            "position": spaces.Box(0.0, 1.0, shape, np.float32),
-            "time": spaces.Box(0.0, 1.0, (1,), np.float32),
-        }
-    )
+    keys = {
+        "belief": spaces.Box(0.0, 1.0, (core.n_cells,), np.float32),
+        "position": spaces.Box(0.0, 1.0, shape, np.float32),
+        "time": spaces.Box(0.0, 1.0, (1,), np.float32),
+        "outside": spaces.Box(0.0, 1.0, (1,), np.float32),
+    }
+    if core.forecast_steps:
+        keys["forecast"] = spaces.Box(0.0, 1.0, (core.n_cells,), np.float32)
+    return spaces.Dict(keys)
 
 
 def action_space(core: SearchCore) -> spaces.Discrete:

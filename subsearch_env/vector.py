@@ -98,11 +98,15 @@ class SubSearchVectorEnv(gym.vector.VectorEnv):
     # ---------------------------------------------------------------- helpers
     def _obs(self) -> dict[str, np.ndarray]:
         c = self.core
-        return {
+        obs = {
             "belief": c.observed_belief(),
             "position": normalised_positions(c)[:, 0],
             "time": elapsed_fraction(c),
+            "outside": c.observed_outside(),
         }
+        if c.forecast_steps:
+            obs["forecast"] = c.observed_forecast()
+        return obs
 
     def _infos(self) -> dict[str, Any]:
         """Per-env infos batched as Gymnasium does (arrays plus ``_key`` masks)."""

@@ -139,7 +139,7 @@ RESTING = dict(
     grid_shape=(16, 16),
     cell_size_m=3.0,
     initial_position_m=(24.0, 24.0, -1000.0),
-    seabed_depth_m=1050.0,
+    seabed_depth_m=1100.0,
     mass_excess=0.5,
     mean_current_ms=(0.0, 0.0),
     initial_velocity_ms=(0.0, 0.0, 0.0),
@@ -152,6 +152,7 @@ def test_particle_belief_is_the_histogram_with_searched_cells_removed():
     env = SubSearchEnv(**RESTING, resample_threshold=0.0)
     obs, info = env.reset(seed=1)
     h0 = obs["belief"].astype(np.float64)
+    out0 = float(obs["outside"][0])
     assert (h0 > 0).sum() >= 20  # a real spread
     target = info["target_cell"]
     order = [int(c) for c in np.argsort(-h0) if c != target]
@@ -161,7 +162,7 @@ def test_particle_belief_is_the_histogram_with_searched_cells_removed():
         assert not te and info["target_cell"] == target  # the target lies still too
         want = h0.copy()
         want[searches[:k]] = 0.0
-        want /= want.sum()
+        want /= want.sum() + out0  # the belief is the probability of each cell
         np.testing.assert_allclose(obs["belief"], want, **BELIEF_TOL, err_msg=f"step {k}")
 
 
@@ -190,8 +191,8 @@ def test_particle_belief_with_resampling_stays_close_to_the_histogram():
 
 def test_particle_expected_reward_counts_the_mass_off_the_grid():
     """reward_mode='expected' pays the filter's probability of detection: the swept weight
-    among all particles, also those that lie off the grid (which the observed belief,
-    normalised over the grid, does not show)."""
+    among all particles, also those that lie off the grid (the observed belief is the
+    probability of each cell, and ``outside`` carries the weight off the grid)."""
     env = SubSearchEnv(**dict(RESTING, initial_position_m=(1.0, 24.0, -1000.0)),
                        resample_threshold=0.0, reward_mode="expected")
     scn = env.scenario
@@ -203,12 +204,14 @@ def test_particle_expected_reward_counts_the_mass_off_the_grid():
     on = (xy[:, 0] >= 0) & (xy[:, 0] <= nx * g) & (xy[:, 1] >= 0) & (xy[:, 1] <= ny * g)
     m = on.mean()  # uniform weights at reset
     assert 0.2 < m < 0.8
+    assert h0.sum() == pytest.approx(m, rel=1e-6)
+    assert obs["outside"][0] == pytest.approx(1.0 - m, rel=1e-6)
     order = [int(c) for c in np.argsort(-h0) if c != info["target_cell"]][:6]
     cost = scn.cost_weight * cost_ref("sk150")
     removed, miss = 0.0, 1.0
     for k, c in enumerate(order, start=1):
         _, r, te, _, info = env.step(c)
-        p = m * h0[c] / (1.0 - m * removed)
+        p = h0[c] / (1.0 - removed)
         value = scn.detection_reward * (1 - k / scn.horizon_steps)
         assert r == pytest.approx(value * p - cost, rel=1e-6), k
         miss *= 1.0 - p

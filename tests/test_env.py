@@ -19,10 +19,10 @@ import subsearch_env
 from subsearch_env import SubSearchEnv
 from subsearch_env.render import CELL_PX, SONAR_COLOURS
 
-ENV_ID = "subsearch/SubSearch-v0"
+ENV_ID = "subsearch/SubSearch-v1"
 PRESETS = subsearch_env.list_scenarios()
 MODES = ("move", "cell")
-OBS_KEYS = {"belief", "position", "time"}
+OBS_KEYS = {"belief", "position", "time", "outside"}
 INFO_KEYS = {
     "elapsed_s",
     "step",
@@ -101,7 +101,9 @@ def test_make_works_in_a_fresh_process_without_prior_import():
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False
     )
     assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["SubSearchEnv", "['belief',", "'position',", "'time']", "1"]
+    assert out.stdout.split() == [
+        "SubSearchEnv", "['belief',", "'outside',", "'position',", "'time']", "1"
+    ]
 
 
 def test_registered_spec():

@@ -105,6 +105,17 @@ def _ref_episode(bank: EpisodeBank, entropy: int, j: int):
         bank.drift.advance(st, float(gap), rng)
         xy.append(st.position[:, :2].copy())
     xy = np.stack(xy, axis=1)  # (particles, times, 2)
+    if t.grid_placement == "forecast":  # the search area centred on the forecast's path
+        path = xy[-1, 1:]
+        w, h = t.extent_m
+        shift = np.array([w / 2, h / 2]) - (path.min(axis=0) + path.max(axis=0)) / 2
+        xy = xy + shift
+        x, y, z = fields["initial_position_m"]
+        fields["initial_position_m"] = (x + shift[0], y + shift[1], z)
+        if "sonar_start_m" in fields:
+            sx, sy = fields["sonar_start_m"]
+            fields["sonar_start_m"] = (min(max(sx + shift[0], 0.0), w),
+                                       min(max(sy + shift[1], 0.0), h))
     return fields, xy[:-1], xy[-1], draws, belief
 
 

@@ -30,7 +30,7 @@ from subsearch_env.multi import MultiSonarEnv, position_order  # noqa: E402
 from subsearch_env.spaces import elapsed_fraction, normalised_positions  # noqa: E402
 
 KT = [(1, 1), (1, 2), (2, 1), (2, 2), (4, 1), (4, 2)]
-MULTI_ID = "subsearch/MultiSonar-v0"
+MULTI_ID = "subsearch/MultiSonar-v1"
 #: Warnings of pettingzoo.test that are advice about our (documented) design, not errors:
 #: Dict observations, and every agent acting at once in the AEC wrapper's reset.
 BENIGN = (
@@ -167,7 +167,7 @@ def test_registry_make_parallel_and_aec():
 def test_registration_without_prior_pettingzoo_import_and_no_torch():
     code = (
         "import sys, subsearch_env, pettingzoo;"
-        "e = pettingzoo.make('parallel', 'subsearch/MultiSonar-v0');"
+        "e = pettingzoo.make('parallel', 'subsearch/MultiSonar-v1');"
         "assert 'torch' not in sys.modules and 'stable_baselines3' not in sys.modules;"
         "assert callable(subsearch_env.env) and callable(subsearch_env.parallel_env);"
         "print(type(e).__name__)"
@@ -219,11 +219,13 @@ def test_full_episodes_are_deterministic_per_seed():
 
 
 # --------------------------------------------------------------------------- joint Bayes update
+# The Poisson belief: every cell holds mass, so the ratios below are defined everywhere.
+BAYES = dict(action_mode="cell", travel_cost=False, belief_mode="poisson")
+
+
 def beliefs_after(cells: list[int], seed: int, equipment: str = "fifish-v6"):
     """Belief (float64) after one step of a fresh team, sonar k searching ``cells[k]``."""
-    e = parallel_env(
-        n_sonars=len(cells), equipment=equipment, action_mode="cell", travel_cost=False
-    )
+    e = parallel_env(n_sonars=len(cells), equipment=equipment, **BAYES)
     e.reset(seed=seed)
     _, _, _, _, info = e.step(dict(zip(e.possible_agents, cells, strict=True)))
     assert info["sonar_0"]["n_found"] == 0  # the tests below need an unsuccessful step
@@ -234,7 +236,7 @@ def beliefs_after(cells: list[int], seed: int, equipment: str = "fifish-v6"):
 def likely_cells(seed: int) -> tuple[int, int]:
     """The most probable cell of the first step's prior and its east neighbour (a dry run
     whose look is at a far corner, so that the belief there is the prior)."""
-    e = parallel_env(n_sonars=1, action_mode="cell", travel_cost=False)
+    e = parallel_env(n_sonars=1, **BAYES)
     e.reset(seed=seed)
     e.step({"sonar_0": 0})
     c = int(np.argmax(e.core.belief[0]))

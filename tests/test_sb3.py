@@ -17,7 +17,7 @@ import subsearch_env
 from subsearch_env import SubSearchEnv
 from subsearch_env.sb3 import SB3VecEnv
 
-OBS_KEYS = ("belief", "position", "time")
+OBS_KEYS = ("belief", "position", "time", "outside")
 
 
 @pytest.mark.parametrize("mode", ["move", "cell"])

@@ -43,6 +43,9 @@ BAD_VALUES = {
     "belief_mode": "kalman",
     "poisson_mp": 0.0,
     "resample_threshold": 1.5,
+    "resample_jitter": 1.0,
+    "poisson_form": "gaussian",
+    "grid_placement": "everywhere",
     "detection_model": "psychic",
     "equipment": ("no-such-sonar",),
     "detection_reward": -1.0,
@@ -162,3 +165,9 @@ def test_sample_episode_stays_in_ranges_and_is_seeded():
 def test_sample_episode_is_identity_without_randomize():
     s = load_scenario("paper-drift")
     assert s.sample_episode(np.random.default_rng(0)) is s
+
+
+def test_forecast_placement_needs_a_uniform_ocean():
+    sample = load_scenario("ionian-sample")
+    with pytest.raises(ValueError, match="grid_placement"):
+        sample.replace(grid_placement="forecast")

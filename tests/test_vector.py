@@ -14,7 +14,7 @@ from gymnasium.vector import AutoresetMode
 import subsearch_env
 from subsearch_env import SubSearchEnv, SubSearchVectorEnv
 
-ENV_ID = "subsearch/SubSearch-v0"
+ENV_ID = "subsearch/SubSearch-v1"
 OBS_KEYS = ("belief", "position", "time")
 FLOAT_INFO = ("elapsed_s", "prob_success", "cost")
 EXACT_INFO = ("step", "detected", "n_found", "off_grid", "target_cell")
@@ -366,7 +366,7 @@ def _random_run(kwargs, n, steps, seed=0, sample_every=50):
             assert np.isfinite(o).all(), (t, k)
             lo, hi = lo_hi[k]
             assert (o >= lo).all() and (o <= hi).all(), (t, k)
-        sums = obs["belief"].sum(axis=1)
+        sums = obs["belief"].sum(axis=1) + obs["outside"][:, 0]  # a probability in all
         assert np.abs(sums - 1.0).max() < 1e-4, t
         assert np.isfinite(r).all() and r.dtype == np.float64
         assert te.dtype == np.bool_ and tr.dtype == np.bool_
