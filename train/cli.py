@@ -539,10 +539,27 @@ EVALUATE = Subcommand(
 
 
 # ---------------------------------------------------------------------------------------
+# calibration (train/calibration.py)
+# ---------------------------------------------------------------------------------------
+def _calibration_command() -> Subcommand:
+    from train import calibration
+
+    return Subcommand(
+        name="calibration",
+        help="reliability of the belief a policy sees (predicted vs observed detections)",
+        description=_dedent(calibration.DESCRIPTION),
+        epilog=_dedent(calibration.EPILOG),
+        add_arguments=calibration.add_arguments,
+        run=calibration.run,
+    )
+
+
+# ---------------------------------------------------------------------------------------
 # the program
 # ---------------------------------------------------------------------------------------
 SUBCOMMANDS: list[Subcommand] = [SIMULATE, ECONOMICS, EVALUATE]
 """Subcommands in ``--help`` order; later jobs (train, evaluate, paper) are appended here."""
+SUBCOMMANDS.append(_calibration_command())
 
 
 def _version() -> str:
