@@ -15,6 +15,12 @@ facts of the env in an :class:`EnvSpec`). The same policy plays the Gymnasium en
 | `expanding-square`  | IAMSAR expanding square from the datum                               |
 | `sector`            | IAMSAR sector search about the datum                                 |
 | `random`            | uniformly random on-grid moves / cells                               |
+| `oracle`            | HIDDEN INFORMATION, evaluation only: the perfect-information bound   |
+
+``oracle`` is the one exception to "sees only what a learned policy sees": it reads the
+episode's true target trajectory from the env (``make_policy("oracle", env=env)``; in a vector
+env ``index=b`` names the sub-environment) and is shown everywhere as
+"oracle (perfect information, bound)" (:data:`agents.oracle.LABEL`).
 
 (``ppo`` is provided by the training issue.)
 """
@@ -25,6 +31,7 @@ from typing import Any
 
 from .base import EnvSpec, Policy, SearchPolicy, TeamView
 from .greedy import DiscountedGreedyPolicy, GreedyPolicy, RandomPolicy
+from .oracle import OraclePolicy
 from .patterns import ExpandingSquarePolicy, SectorPolicy, SweepPolicy
 
 POLICIES: dict[str, type] = {
@@ -34,6 +41,7 @@ POLICIES: dict[str, type] = {
     "expanding-square": ExpandingSquarePolicy,
     "sector": SectorPolicy,
     "random": RandomPolicy,
+    "oracle": OraclePolicy,
 }
 """Policy classes by name; each is built as ``cls(spec, **kwargs)``."""
 
@@ -43,6 +51,7 @@ __all__ = [
     "EnvSpec",
     "ExpandingSquarePolicy",
     "GreedyPolicy",
+    "OraclePolicy",
     "Policy",
     "RandomPolicy",
     "SearchPolicy",
@@ -53,13 +62,21 @@ __all__ = [
 ]
 
 
-def make_policy(name: str, env=None, spec: EnvSpec | None = None, **kwargs: Any) -> Policy:
+def make_policy(
+    name: str, env=None, spec: EnvSpec | None = None, index: int = 0, **kwargs: Any
+) -> Policy:
     """A policy by name for ``env`` (a SubSearch Gymnasium, vector or PettingZoo env), or for
-    an explicit :class:`EnvSpec`; ``kwargs`` go to the policy's constructor."""
+    an explicit :class:`EnvSpec`; ``kwargs`` go to the policy's constructor.
+
+    A policy with hidden information (``oracle``) also gets ``env`` and ``index`` (the
+    sub-environment of a vector env it plays); the others get neither."""
     if name not in POLICIES:
         raise ValueError(f"policy={name!r} is not one of {sorted(POLICIES)}")
+    cls = POLICIES[name]
     if spec is None:
         if env is None:
             raise ValueError("make_policy needs env= or spec=")
         spec = EnvSpec.of(env)
-    return POLICIES[name](spec, **kwargs)
+    if getattr(cls, "hidden_information", False):
+        return cls(spec, env=env, index=index, **kwargs)
+    return cls(spec, **kwargs)

@@ -355,7 +355,8 @@ def _collect_vector(acc, policy, seeds, scenario, env_kw, policy_kwargs, batch, 
     venv = SubSearchVectorEnv(B, scenario=scenario, **env_kw)
     spec = EnvSpec.of(venv)
     q = float(spec.q[0])
-    policies = [make_policy(policy, spec=spec, **policy_kwargs) for b in range(B)]
+    policies = [make_policy(policy, env=venv, spec=spec, index=b, **policy_kwargs)
+                for b in range(B)]
     rows = np.arange(B)
     for start in range(0, len(seeds), B):
         chunk = seeds[start : start + B]

@@ -28,6 +28,10 @@ Per policy (``Evaluation.summary``):
 * ``detection_curve``: the fraction of episodes detected by each time (the cumulative
   detection probability against elapsed time of the paper's Fig 9b/10).
 
+``oracle`` (played by default) knows the target's true path: it is the perfect-information
+bound, labelled "oracle (perfect information, bound)" in every table and plot (``label`` in
+the JSON), and never the reference (Δ stays against greedy).
+
 Outputs (each written atomically: temporary file, then ``os.replace``): JSON (sorted keys,
 floats with 10 significant digits: the same evaluation writes the same bytes), a Markdown
 table and a figure of the detection curves.
@@ -62,8 +66,12 @@ __all__ = [
     "summarise",
 ]
 
-DEFAULT_POLICIES = ("greedy", "greedy-discounted", "sweep", "expanding-square", "sector", "random")
+DEFAULT_POLICIES = (
+    "greedy", "greedy-discounted", "sweep", "expanding-square", "sector", "random", "oracle",
+)
 REFERENCE = "greedy"
+#: Names shown in tables and plots: the oracle uses hidden information (the target's path).
+LABELS = {"oracle": "oracle (perfect information, bound)"}
 N_RESAMPLES = 4000
 _ENV_OPTIONS = ("action_mode", "reward_mode", "travel_cost", "equipment", "n_targets")
 _FLOAT_DIGITS = 10
@@ -177,7 +185,8 @@ def _play_vector(policy, seeds, scenario, env_kw, policy_kwargs, batch, on_episo
     venv = SubSearchVectorEnv(B, scenario=scenario, **env_kw)
     t0 = venv.scenario.t0_s
     spec = EnvSpec.of(venv)
-    policies = [make_policy(policy, spec=spec, **policy_kwargs) for _ in range(B)]
+    policies = [make_policy(policy, env=venv, spec=spec, index=b, **policy_kwargs)
+                for b in range(B)]
     for start in range(0, len(seeds), B):
         chunk = seeds[start : start + B]
         n = len(chunk)
@@ -320,6 +329,7 @@ def summarise(
             "mean_return": _mean(r.ret),
             "mean_return_ci": ci(r.ret, "return"),
             "mean_steps": _mean(r.steps),
+            "label": LABELS.get(name, name),
         }
         if ref is not None:
             if not np.array_equal(ref.seeds, r.seeds):
@@ -407,7 +417,9 @@ class Evaluation:
             f"Scenario `{self.scenario}`, {self.episodes} episodes (seed {self.seed}), "
             f"{self.sonars} sonar{'s' if self.sonars > 1 else ''}, `{self.action_mode}` "
             f"actions; times from the first search t0, horizon {self.window_s / 3600:.3g} h; "
-            "95% bootstrap CIs.",
+            "95% bootstrap CIs; Δ is paired against greedy"
+            + ("; the oracle knows the target's path (the bound, not a searcher)."
+               if "oracle" in self.summary else "."),
             "",
             "| policy | success [95% CI] | Δ success vs greedy [95% CI] | mean TTD (h) "
             "| median TTD (h) | restricted mean time (h) | mean cost | cost / success "
@@ -418,7 +430,7 @@ class Evaluation:
             lo, hi = e["success_ci"]
             diff = e.get("paired_success_diff_vs_greedy", [math.nan] * 3)
             lines.append(
-                f"| {name} | {pct(e['success_rate'])} [{pct(lo)}, {pct(hi)}] "
+                f"| {LABELS.get(name, name)} | {pct(e['success_rate'])} [{pct(lo)}, {pct(hi)}] "
                 f"| {num(100 * diff[0], '{:+.1f}')} [{num(100 * diff[1], '{:+.1f}')}, "
                 f"{num(100 * diff[2], '{:+.1f}')}] pp "
                 f"| {h(e['mean_time_to_detect_s'])} | {h(e['median_time_to_detect_s'])} "
@@ -437,7 +449,9 @@ class Evaluation:
         for name, e in self.summary.items():
             curve = e["detection_curve"]
             t = (np.asarray(curve["time_s"]) + self.t0_s) / 3600.0
-            ax.step(t, curve["probability"], where="post", label=name)
+            style = {"color": "k", "ls": "--"} if name in LABELS else {}
+            ax.step(t, curve["probability"], where="post", label=LABELS.get(name, name),
+                    **style)
         ax.set_xlabel("time since loss of contact (h)")
         ax.set_ylabel("cumulative probability of detection")
         ax.set_xlim(0.0, (self.t0_s + self.window_s) / 3600.0)
