@@ -42,6 +42,10 @@ reset with ``episode_seeds(seed, N)[i]``, so a calibration and an evaluation wit
 play the same targets); ``sonars=K > 1`` plays :func:`~subsearch_env.parallel_env` one
 episode at a time, one look record per team step. One target per episode.
 
+Which policy looks matters only through where it looks; a policy with hidden information
+(``oracle``) chooses its looks by the true target, so its looks find the target far more
+often than any belief predicts: calibrate with policies that see only the observation.
+
 Outputs: :class:`Calibration` (``to_json``, ``markdown``, ``figure``, ``write``; each file
 written atomically: temporary file, then ``os.replace``).
 """
@@ -566,7 +570,9 @@ class Calibration:
             f"Calibration of the `{self.belief_mode}` belief on `{self.scenario}`: policy "
             f"{self.policy_label}, {self.episodes} episodes (seed {self.seed}), {self.sonars} "
             f"sonar{'s' if self.sonars > 1 else ''}, q = {', '.join(f'{v:.4g}' for v in self.q)}; "
-            f"{r['looks']} looks, {r['episodes_detected']} episodes found the target.",
+            f"{r['looks']} looks, {r['episodes_detected']} episodes found the target."
+            + (" The oracle looks where the target is: its looks do not test the belief."
+               if self.policy == "oracle" else ""),
             "",
             "| looks | n | detections | predicted | observed / predicted [95% CI] | z |",
             "|---|---|---|---|---|---|",
