@@ -541,7 +541,38 @@ EVALUATE = Subcommand(
 # ---------------------------------------------------------------------------------------
 # the program
 # ---------------------------------------------------------------------------------------
-SUBCOMMANDS: list[Subcommand] = [SIMULATE, ECONOMICS, EVALUATE]
+# ---------------------------------------------------------------------------------------
+# paper (the report lives in train/paper.py)
+# ---------------------------------------------------------------------------------------
+def _add_paper_arguments(p: argparse.ArgumentParser) -> None:
+    from train.paper import add_arguments
+
+    add_arguments(p)
+
+
+def _run_paper(args: argparse.Namespace) -> int:
+    from train.paper import run
+
+    return run(args)
+
+
+def _paper_text(name: str) -> str:
+    import train.paper
+
+    return _dedent(getattr(train.paper, name))
+
+
+PAPER = Subcommand(
+    name="paper",
+    help="re-run the paper's §4 experiments; write DIR/report.md beside the printed numbers",
+    description=_paper_text("DESCRIPTION"),
+    epilog=_paper_text("EPILOG"),
+    add_arguments=_add_paper_arguments,
+    run=_run_paper,
+)
+
+
+SUBCOMMANDS: list[Subcommand] = [SIMULATE, ECONOMICS, EVALUATE, PAPER]
 """Subcommands in ``--help`` order; later jobs (train, evaluate, paper) are appended here."""
 
 
