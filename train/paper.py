@@ -116,7 +116,10 @@ class BoltzmannFit:
 
 def boltzmann_fit(x: Sequence[float], y: Sequence[float]) -> BoltzmannFit:
     """Fit :func:`boltzmann` to (x, y) with :func:`scipy.optimize.curve_fit`; starting point
-    from the data (plateaus at the extremes, centre where y crosses its midpoint)."""
+    from the data (plateaus at the extremes, centre where y crosses its midpoint), bounds
+    keeping the plateaus within twice the data's range of it and the centre within one span
+    of the data (a curve that only shows one side of its step leaves the other plateau
+    loosely determined: its standard error says so)."""
     import warnings
 
     from scipy.optimize import OptimizeWarning, curve_fit
@@ -130,11 +133,17 @@ def boltzmann_fit(x: Sequence[float], y: Sequence[float]) -> BoltzmannFit:
     mid = 0.5 * (lo + hi)
     x_mid = float(x[np.argmax(y >= mid)]) if hi > lo else float(np.median(x))
     span = float(x.max() - x.min()) or 1.0
-    p0 = (float(y[np.argmin(x)]), float(y[np.argmax(x)]), x_mid, span / 8.0)
+    p0 = [float(y[np.argmin(x)]), float(y[np.argmax(x)]), x_mid, span / 8.0]
+    # plateaus within a range or two of the data, centre within a span of it, width > 0
+    pad = max(hi - lo, 1e-3)
+    lower = [lo - 2 * pad, lo - 2 * pad, float(x.min()) - span, 1e-3 * span]
+    upper = [hi + 2 * pad, hi + 2 * pad, float(x.max()) + span, 10.0 * span]
+    p0 = [min(max(v, a), b) for v, a, b in zip(p0, lower, upper, strict=True)]
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", OptimizeWarning)
-            params, cov = curve_fit(boltzmann, x, y, p0=p0, maxfev=20000)
+            params, cov = curve_fit(boltzmann, x, y, p0=p0, bounds=(lower, upper),
+                                    maxfev=20000)
     except (RuntimeError, ValueError) as exc:
         return BoltzmannFit(nan4, nan4, math.nan, False, str(exc))
     with np.errstate(invalid="ignore"):
@@ -300,7 +309,8 @@ def _density_figure(runs: dict[str, Any], scenario, path: Path) -> None:
     save_figure(fig, path)
 
 
-def run_drift(out: Path, particles: int, hours: float, seed: int, bar) -> dict[str, Any]:
+def run_drift(out: Path, particles: int, hours: float, seed: int, bar,
+              figures: bool = True) -> dict[str, Any]:
     """The §4.2 runs: every case under both readings; figures and statistics."""
     from subsearch_env.drift import simulate
     from subsearch_env.plots import plot_drift
@@ -310,25 +320,41 @@ def run_drift(out: Path, particles: int, hours: float, seed: int, bar) -> dict[s
     duration = hours * 3600.0
     times = output_times(duration, 600.0)
     stats: dict[tuple[str, str], dict[str, Any]] = {}
-    figures: dict[tuple[str, str], str] = {}
+    names: dict[tuple[str, str], str] = {}
     density_runs: dict[str, Any] = {}
-    for i, (key, _title, preset, over) in enumerate(drift_cases()):
+    finals: dict[tuple[str, str], np.ndarray] = {}
+    velocities: dict[str, np.ndarray] = {}
+    for key, _title, preset, over in drift_cases():
         for reading, tau in READINGS.items():
             scn = load_scenario(preset, **over, perturbation_correlation_s=tau)
-            tr = simulate(scn, n_particles=particles, duration_s=duration,
-                          seed=seed + 101 * i, output_times_s=times)
+            # one seed for every case: the same perturbation draws (common random numbers),
+            # so two cases differ only by their initial conditions
+            tr = simulate(scn, n_particles=particles, duration_s=duration, seed=seed,
+                          output_times_s=times)
             stats[key, reading] = _drift_stats(tr, scn, (*TIMES_H[:-1], hours))
-            if key in ("neutral", "drift") or reading == "constant":
-                if key != "sink43":
-                    name = f"fig4-7_{key}_{reading}.png"
-                    plot_drift(tr, scn, path=out / name, seed=seed)
-                    figures[key, reading] = name
+            finals[key, reading] = np.asarray(tr.positions[-1, :, :2])
+            if key != "sink43" and (key in ("neutral", "drift") or reading == "constant"):
+                names[key, reading] = f"fig4-7_{key}_{reading}.png"
+                if figures:
+                    plot_drift(tr, scn, path=out / names[key, reading], seed=seed)
             if key == "drift":
                 density_runs[reading] = tr
                 density_scn = scn
+            velocities[key] = np.asarray(scn.initial_velocity_ms[:2])
             bar.update(1)
-    _density_figure(density_runs, density_scn, out / "fig6_density.png")
-    return dict(stats=stats, figures=figures, hours=hours, particles=particles)
+    if figures:
+        _density_figure(density_runs, density_scn, out / "fig6_density.png")
+    # what an initial horizontal velocity changes, particle by particle (same draws)
+    shifts = {}
+    for moved, still in (("drift", "neutral"), ("sink7b", "sink7a")):
+        v = velocities[moved] - velocities[still]
+        u = v / np.linalg.norm(v)
+        for reading in READINGS:
+            d = finals[moved, reading] - finals[still, reading]
+            shifts[moved, reading] = dict(mean=float(np.mean(np.hypot(d[:, 0], d[:, 1]))),
+                                          along=float(np.mean(d @ u)))
+    return dict(stats=stats, figures=names, hours=hours, particles=particles,
+                shifts=shifts)
 
 
 def drift_section(res: dict[str, Any]) -> list[str]:
@@ -427,13 +453,20 @@ def drift_section(res: dict[str, Any]) -> list[str]:
         "parameters over its search window. Use `--set perturbation_correlation_s=60` "
         "(or the TOML field) for the other reading.",
         "",
-        "The initial velocity [0.1, 0.2, 0] moves the cloud's centre by only "
-        f"{_km(abs(st['drift', 'constant']['times'][0]['median'] - neutral_c['times'][0]['median']))}"
-        " km in median distance at 1 h: with quadratic drag (C_d = 1, A = 10 m²) it decays "
-        "within a minute, so the paper's shift \"in the direction of the initial velocity\" "
-        "does not follow from a model with drag. The same holds for Fig 7's 3 m/s sinking "
-        "start: the vehicle reaches its terminal sinking speed within seconds and the "
-        "horizontal [1, 2] m/s is gone before it has moved a few metres.",
+        "**Initial velocity.** With the same perturbation draws, the initial velocity "
+        "[0.1, 0.2, 0] moves each particle by "
+        f"{res['shifts']['drift', 'constant']['mean']:.1f} m on average after {hours:g} h "
+        f"({res['shifts']['drift', 'constant']['along']:.1f} m along the velocity; "
+        f"redrawn reading: {res['shifts']['drift', 'redrawn']['mean']:.1f} m), against "
+        f"a cloud of rms radius {_km(st['drift', 'constant']['times'][-1]['rms'])} km: "
+        "with quadratic drag (C_d = 1, A = 10 m²) the initial velocity decays within a "
+        "minute, so the paper's shift \"in the direction of the initial velocity\" (Fig 5b, "
+        "6) does not follow from a model with drag. Likewise Fig 7b's horizontal [1, 2] m/s "
+        f"moves the resting points by {res['shifts']['sink7b', 'constant']['mean']:.1f} m "
+        f"on average ({res['shifts']['sink7b', 'constant']['along']:.1f} m along it) "
+        "against Fig 7a: the "
+        "drag stops it within seconds (the paper: \"the dynamic change of the horizontal "
+        "direction velocity is small during the sinking time\").",
         "",
     ]
     return lines
@@ -583,7 +616,7 @@ def _time_figure(hours, per, cum, fit: BoltzmannFit, path: Path, title: str) -> 
     save_figure(fig, path)
 
 
-def run_fig9(out: Path, episodes: int, seed: int, bar) -> dict[str, Any]:
+def run_fig9(out: Path, episodes: int, seed: int, bar, figures: bool = True) -> dict[str, Any]:
     from subsearch_env.scenario import load_scenario
     from train.evaluate import episode_seeds
 
@@ -596,12 +629,13 @@ def run_fig9(out: Path, episodes: int, seed: int, bar) -> dict[str, Any]:
                             perturbation_correlation_s=tau)
         played = play_placed(scn, starts, seeds)
         hours, per, cum = _time_curve(played["ttd"], scn, FIG9_HORIZON_STEPS)
-        fit = boltzmann_fit(hours, cum)
+        fit = boltzmann_fit(np.r_[0.0, hours], np.r_[0.0, cum])  # t = 0: nothing found yet
         tag = f"fig9_{reading}"
-        _track_figure(played, scn, out / f"{tag}_track.png")
-        _time_figure(hours, per, cum, fit, out / f"{tag}_time.png",
-                     f"paper-sinking, two greedy sonars at [4.8, 5] and [4.2, 5] km, "
-                     f"{episodes} episodes, perturbation {READING_LABEL[reading]}")
+        if figures:
+            _track_figure(played, scn, out / f"{tag}_track.png")
+            _time_figure(hours, per, cum, fit, out / f"{tag}_time.png",
+                         f"paper-sinking, two greedy sonars at [4.8, 5] and [4.2, 5] km, "
+                         f"{episodes} episodes, perturbation {READING_LABEL[reading]}")
         res[reading] = dict(hours=hours, per=per, cum=cum, fit=fit, tag=tag,
                             success=float(np.isfinite(played["ttd"]).mean()),
                             cells=played["cells"], n=episodes)
@@ -662,13 +696,21 @@ def fig9_section(res: dict[str, Any]) -> list[str]:
             "",
             f"![Fig 9b and Fig 10 left {reading}]({r['tag']}_time.png)",
         ]
+    c = res["constant"]
+    peak = int(np.argmax(c["per"][1:])) + 1
+    late = float(c["per"][c["hours"] > PAPER["drop_time_h"]].sum())
+    by8 = float(c["cum"][c["hours"] <= PAPER["drop_time_h"]][-1])
     lines += [
         "",
-        "The detections come early: the sinking vehicle rests within a few hundred metres of "
-        "its start and the Poisson prior's mass is concentrated around the forecast, so the "
-        "most probable cells are searched first and most successes fall in the first hours; "
-        "what is not found by then was carried outside the searched cells, and the late "
-        "intervals add little, as in the paper's Fig 9b.",
+        f"Under the presets' reading the interval with the most detections ends at "
+        f"{c['hours'][peak]:.2f} h after the accident (paper: about "
+        f"{PAPER['peak_time_h']:g} h); {_pct(by8)} of the episodes are found by 8 h and the "
+        f"intervals after 8 h add {_pct(late)} (paper: the probability \"decreases "
+        "significantly\" after 8 h)."
+        + (" Our first search starts at t0 = 20 min beside the resting vehicle, so the "
+           "first intervals carry the most detections; the paper does not say where its "
+           "sonars were at t0 or how long they took to arrive."
+           if c["hours"][peak] < 1.5 else ""),
         "",
     ]
     return lines
@@ -733,7 +775,7 @@ def _sonar_figure(res: dict[str, Any], fits: dict[str, BoltzmannFit], path: Path
     save_figure(fig, path)
 
 
-def table1_section(res: dict[str, Any], out: Path, seed: int) -> list[str]:
+def table1_section(res: dict[str, Any], out: Path, seed: int, figures: bool = True) -> list[str]:
     from train.evaluate import bootstrap_ci
 
     scn = res["scenario"]
@@ -817,7 +859,8 @@ def table1_section(res: dict[str, Any], out: Path, seed: int) -> list[str]:
             "",
             *_fit_rows(fits[reading], {"x0": " (sonars)", "dx": " (sonars)"}),
         ]
-    _sonar_figure(res, fits, out / "fig10_sonars.png")
+    if figures:
+        _sonar_figure(res, fits, out / "fig10_sonars.png")
     c = res["constant"]
     p1 = c[1].summary["greedy"]["success_rate"]
     lines += [
@@ -891,7 +934,8 @@ def table2_section() -> list[str]:
 # ---------------------------------------------------------------------------------------
 # other policies on §4.3
 # ---------------------------------------------------------------------------------------
-def run_policies(out: Path, episodes: int, seed: int, bar) -> dict[str, Any]:
+def run_policies(out: Path, episodes: int, seed: int, bar,
+                 figures: bool = True) -> dict[str, Any]:
     from agents import POLICIES
     from train.evaluate import DEFAULT_POLICIES, evaluate
 
@@ -900,7 +944,8 @@ def run_policies(out: Path, episodes: int, seed: int, bar) -> dict[str, Any]:
     res = {}
     for k in (1, 3):
         ev = evaluate("paper-sinking", names, episodes=episodes, seed=seed, sonars=k)
-        ev.write(plot_path=out / f"policies_{k}.png")
+        if figures:
+            ev.write(plot_path=out / f"policies_{k}.png")
         res[k] = ev
         bar.update(1)
     return dict(runs=res, names=names, learned="ppo" in POLICIES)
@@ -1000,8 +1045,9 @@ def differences_section(drift: dict[str, Any], table1: dict[str, Any]) -> list[s
 # ---------------------------------------------------------------------------------------
 def write_report(out: str | Path, *, particles: int = 1000, episodes: int = 1000,
                  policy_episodes: int | None = None, hours: float = 8.0, seed: int = 0,
-                 progress: bool = True) -> Path:
-    """Run every experiment and write ``out/report.md`` with its figures; returns the path."""
+                 progress: bool = True, figures: bool = True) -> Path:
+    """Run every experiment and write ``out/report.md`` with its figures (``figures=False``:
+    the same report text without drawing them); returns the path."""
     from tqdm.auto import tqdm
 
     from subsearch_env.plots import atomic_output
@@ -1015,13 +1061,13 @@ def write_report(out: str | Path, *, particles: int = 1000, episodes: int = 1000
     with tqdm(total=total, disable=not progress, desc="paper", unit="run",
               dynamic_ncols=True) as bar:
         bar.set_postfix_str("§4.2 drift")
-        drift = run_drift(out, particles, hours, seed, bar)
+        drift = run_drift(out, particles, hours, seed, bar, figures)
         bar.set_postfix_str("§4.3 Fig 9")
-        fig9 = run_fig9(out, episodes, seed, bar)
+        fig9 = run_fig9(out, episodes, seed, bar, figures)
         bar.set_postfix_str("Table 1")
         table1 = run_table1(episodes, seed, bar)
         bar.set_postfix_str("policies")
-        policies = run_policies(out, policy_episodes, seed, bar)
+        policies = run_policies(out, policy_episodes, seed, bar, figures)
     lines = [
         "# The paper's experiments, re-run",
         "",
@@ -1040,7 +1086,7 @@ def write_report(out: str | Path, *, particles: int = 1000, episodes: int = 1000
         "",
         *drift_section(drift),
         *fig9_section(fig9),
-        *table1_section(table1, out, seed),
+        *table1_section(table1, out, seed, figures),
         *table2_section(),
         *policies_section(policies),
         *differences_section(drift, table1),
