@@ -794,6 +794,7 @@ def table1_section(res: dict[str, Any], out: Path, seed: int, figures: bool = Tr
     ]
     fits: dict[str, BoltzmannFit] = {}
     best: dict[str, int] = {}
+    best_by_price: dict[str, dict[float, int]] = {}
     rows = []
     for reading in READINGS:
         runs = res[reading]
@@ -843,11 +844,13 @@ def table1_section(res: dict[str, Any], out: Path, seed: int, figures: bool = Tr
         runs = res[reading]
         rec = {k: runs[k].records["greedy"] for k in runs}
         cells = []
+        best_by_price[reading] = {}
         for w in COST_WEIGHTS:
             scale = w / scn.cost_weight
             vals = {k: float(_team_value(rec[k], window, scn.detection_reward, scale).mean())
                     for k in rec}
             kb = max(vals, key=lambda k: (vals[k], -k))
+            best_by_price[reading][w] = kb
             cells.append(f"{kb} ({vals[kb]:.3f})")
         rows.append([READING_LABEL[reading], *cells])
     lines += _table(["perturbation", *(f"cost_weight {w:g}" for w in COST_WEIGHTS)], rows)
@@ -863,6 +866,9 @@ def table1_section(res: dict[str, Any], out: Path, seed: int, figures: bool = Tr
         _sonar_figure(res, fits, out / "fig10_sonars.png")
     c = res["constant"]
     p1 = c[1].summary["greedy"]["success_rate"]
+    gains = np.diff([c[k].summary["greedy"]["success_rate"] for k in sorted(c)])
+    shrinking = bool(np.all(np.diff(gains) < 0))
+    fours = [w for w, kb in best_by_price["constant"].items() if kb == PAPER["best_sonars"]]
     lines += [
         "",
         "![Table 1 / Fig 10 right](fig10_sonars.png)",
@@ -872,12 +878,17 @@ def table1_section(res: dict[str, Any], out: Path, seed: int, figures: bool = Tr
         "its Table 1 counts as a success, its sonars' starting points, sweep, speed or "
         "detection probability, or the target model behind its 2.87%; with q = 1 per 300 m "
         "cell and a target that comes to rest within a kilometre of its start, the paper's "
-        "own grid search finds it far more often. The shape agrees under the constant "
-        "reading: each extra sonar adds less than the one before. The best team size "
-        f"under the environments' price (cost_weight {scn.cost_weight}) is "
-        f"{best['constant']} (constant) / {best['redrawn']} (redrawn); the paper's four "
-        "follows only at some prices (table above), and the paper does not say how it "
-        "priced a sonar against a find.",
+        "own grid search finds it far more often. Under the constant reading "
+        + ("each extra sonar adds less than the one before: diminishing returns, as in "
+           "the paper's Table 1, which levels off from 4 to 5 sonars. " if shrinking else
+           "the gains per extra sonar do not shrink steadily (the paper's Table 1 levels "
+           "off from 4 to 5 sonars). ")
+        + "The best team size under the environments' price (cost_weight "
+        f"{scn.cost_weight}) is {best['constant']} (constant) / {best['redrawn']} "
+        f"(redrawn); the paper's {PAPER['best_sonars']} is the best under the constant "
+        "reading at cost_weight "
+        + (", ".join(f"{w:g}" for w in fours) if fours else "none of the prices above")
+        + ", and the paper does not say how it priced a sonar against a find.",
         "",
     ]
     return lines
