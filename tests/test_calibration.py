@@ -163,7 +163,8 @@ def test_still_belief_agrees_with_the_observed_belief_and_is_calibrated():
     lo, hi = rep["overall"]["ci"]
     assert lo <= 1.0 <= hi
     assert rep["cells"]["zero_belief_snapshots"] == 0
-    assert rep["outside"] is None
+    # the belief carries its outside-the-grid chance, and it is right: the target stays on
+    assert rep["outside"]["mean_predicted"] < 1e-9 and rep["outside"]["observed"] == 0.0
 
 
 def test_collect_looks_records_every_step():
@@ -208,7 +209,7 @@ def test_calibration_writes_json_markdown_and_png(tmp_path):
     paths = res.write(tmp_path / "c.json", tmp_path / "c.md", tmp_path / "c.png")
     assert [p.name for p in paths] == ["c.json", "c.md", "c.png"]
     data = json.loads((tmp_path / "c.json").read_text())
-    assert data["belief_mode"] == "poisson" and data["policy"] == "greedy"
+    assert data["belief_mode"] == "particle" and data["policy"] == "greedy"
     assert data["episodes"] == 6 and data["binning"] == "quantile"
     for key in ("overall", "halves", "reliability", "cells", "off_grid", "policy_view"):
         assert key in data

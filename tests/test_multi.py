@@ -220,7 +220,7 @@ def test_full_episodes_are_deterministic_per_seed():
 
 # --------------------------------------------------------------------------- joint Bayes update
 # The Poisson belief: every cell holds mass, so the ratios below are defined everywhere.
-BAYES = dict(action_mode="cell", travel_cost=False, belief_mode="poisson")
+BAYES = dict(action_mode="cell", travel_cost=False, belief_mode="poisson", poisson_form="paper")
 
 
 def beliefs_after(cells: list[int], seed: int, equipment: str = "fifish-v6"):
