@@ -49,7 +49,19 @@ from typing import Any
 
 import numpy as np
 
+from train.args import (
+    Subcommand,
+    check_output_path,
+    check_plot_format,
+    dedent,
+    integer,
+    parse_override,
+    positive_int,
+    unit_interval,
+)
+
 __all__ = [
+    "EVALUATE",
     "DEFAULT_POLICIES",
     "EpisodeRecords",
     "Evaluation",
@@ -586,32 +598,20 @@ def _policy_list(text: str) -> list[str]:
     return names
 
 
-def _unit_interval(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number in (0, 1], got {text!r}") from None
-    if not 0.0 < v <= 1.0:
-        raise argparse.ArgumentTypeError(f"must be in (0, 1], got {text!r}")
-    return v
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``subsearch evaluate``."""
-    from train.cli import _int, _positive_int, parse_override
-
     p.add_argument("--scenario", default="benchmark", metavar="NAME|FILE.toml",
                    help="preset name or scenario TOML file (default: %(default)s)")
     p.add_argument("--policies", type=_policy_list, default=list(DEFAULT_POLICIES),
                    metavar="A,B,...",
                    help=f"policies to compare (default: {','.join(DEFAULT_POLICIES)}); "
                    "greedy, the reference, is always included")
-    p.add_argument("--episodes", type=_positive_int, default=200, metavar="N",
+    p.add_argument("--episodes", type=positive_int, default=200, metavar="N",
                    help="seeded episodes per policy (default: %(default)s)")
-    p.add_argument("--seed", type=_int, default=0, metavar="S",
+    p.add_argument("--seed", type=integer, default=0, metavar="S",
                    help="evaluation seed; the same seed plays the same episodes and writes "
                    "the same JSON (default: %(default)s)")
-    p.add_argument("--sonars", type=_positive_int, default=1, metavar="K",
+    p.add_argument("--sonars", type=positive_int, default=1, metavar="K",
                    help="number of sonars; K > 1 plays the PettingZoo multi-sonar env "
                    "(default: %(default)s)")
     p.add_argument("--action-mode", choices=("move", "cell"), default="move",
@@ -620,12 +620,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    default=None, help="cell mode: do not charge transit time")
     p.add_argument("--equipment", metavar="KEY",
                    help="catalog key of every sonar's platform (default: the scenario's)")
-    p.add_argument("--discount", type=_unit_interval, metavar="G",
+    p.add_argument("--discount", type=unit_interval, metavar="G",
                    help="per-step discount of greedy-discounted (default: the policy's, 0.7)")
     p.add_argument("--set", dest="overrides", action="append", type=parse_override,
                    default=[], metavar="KEY=VALUE",
                    help="override a scenario field (TOML value); repeatable")
-    p.add_argument("--batch", type=_positive_int, default=64, metavar="B",
+    p.add_argument("--batch", type=positive_int, default=64, metavar="B",
                    help="vector-env batch size of single-sonar runs (default: %(default)s)")
     p.add_argument("--json", type=Path, metavar="FILE.json", help="write the results here")
     p.add_argument("--markdown", type=Path, metavar="FILE.md",
@@ -638,15 +638,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """``subsearch evaluate``."""
-    from train.cli import _check_output_path, _check_plot_format
-
     markdown, plot = args.markdown, args.plot
     if args.json is not None:
         markdown = markdown or args.json.with_suffix(".md")
         plot = plot or args.json.with_suffix(".png")
     for path, opt in ((args.json, "--json"), (markdown, "--markdown"), (plot, "--plot")):
-        _check_output_path(path, opt)
-    _check_plot_format(plot)
+        check_output_path(path, opt)
+    check_plot_format(plot)
     overrides = dict(args.overrides)
     if args.equipment is not None:
         overrides["equipment"] = [args.equipment] * args.sonars
@@ -669,3 +667,22 @@ def run(args: argparse.Namespace) -> int:
     for path in written:
         print(f"wrote {path}")
     return 0
+
+
+EVALUATE = Subcommand(
+    name="evaluate",
+    help="compare the baselines (greedy, IAMSAR patterns, random) on the same seeded episodes",
+    description=dedent(
+        """
+        Play every policy on the same N seeded episodes (seed s: the same target for all) and
+        report per policy the success rate (target found within the horizon), the mean and
+        median time to detection, the restricted mean time (censored at the horizon), the
+        mean equipment cost, the cost per success and the mean return, with 95% bootstrap CIs
+        and the paired difference in success against the paper's greedy baseline. --sonars K
+        plays the PettingZoo multi-sonar environment.
+        """
+    ),
+    epilog=dedent(EPILOG),
+    add_arguments=add_arguments,
+    run=run,
+)
