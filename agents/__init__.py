@@ -15,8 +15,11 @@ facts of the env in an :class:`EnvSpec`). The same policy plays the Gymnasium en
 | `expanding-square`  | IAMSAR expanding square from the datum                               |
 | `sector`            | IAMSAR sector search about the datum                                 |
 | `random`            | uniformly random on-grid moves / cells                               |
+| `ppo`               | a trained network (:mod:`agents.ppo`): the shipped policy, or        |
+|                     | ``path=`` a weights file (``.pt`` + ``.json`` card, safe) or an SB3  |
+|                     | ``.zip`` (unpickled: trusted files only)                             |
 
-(``ppo`` is provided by the training issue.)
+``ppo`` imports torch when it is built, not when ``agents`` is imported.
 """
 
 from __future__ import annotations
@@ -27,15 +30,24 @@ from .base import EnvSpec, Policy, SearchPolicy, TeamView
 from .greedy import DiscountedGreedyPolicy, GreedyPolicy, RandomPolicy
 from .patterns import ExpandingSquarePolicy, SectorPolicy, SweepPolicy
 
-POLICIES: dict[str, type] = {
+
+def _ppo(spec: EnvSpec, **kwargs: Any) -> Policy:
+    """``make_policy("ppo", path=None)``: :class:`agents.ppo.PPOPolicy` (imported lazily)."""
+    from .ppo import PPOPolicy
+
+    return PPOPolicy(spec, **kwargs)
+
+
+POLICIES: dict[str, Any] = {
     "greedy": GreedyPolicy,
     "greedy-discounted": DiscountedGreedyPolicy,
     "sweep": SweepPolicy,
     "expanding-square": ExpandingSquarePolicy,
     "sector": SectorPolicy,
     "random": RandomPolicy,
+    "ppo": _ppo,
 }
-"""Policy classes by name; each is built as ``cls(spec, **kwargs)``."""
+"""Policy classes (or factories) by name; each is built as ``cls(spec, **kwargs)``."""
 
 __all__ = [
     "POLICIES",

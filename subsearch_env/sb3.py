@@ -77,6 +77,15 @@ class SB3VecEnv(VecEnv):
             out[i] = {k: info[k][i].item() for k in INFO_KEYS}
         return out
 
+    def action_masks(self) -> np.ndarray:
+        """(num_envs, n_actions) bool: the allowed actions of each sub-environment (``move``
+        mode: the moves that stay on the grid; ``cell`` mode: all), for sb3-contrib's
+        ``MaskablePPO``."""
+        core = self.venv.core
+        if core.action_mode != "move":
+            return np.ones((self.num_envs, core.n_actions), dtype=bool)
+        return core.action_masks(0).astype(bool)
+
     def close(self) -> None:
         self.venv.close()
 
@@ -92,8 +101,12 @@ class SB3VecEnv(VecEnv):
     def env_method(
         self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs
     ) -> list[Any]:
+        idx = list(self._get_indices(indices))
+        if method_name == "action_masks":  # per sub-environment, as MaskablePPO expects
+            masks = self.action_masks()
+            return [masks[i] for i in idx]
         result = getattr(self.venv, method_name)(*method_args, **method_kwargs)
-        return [result for _ in self._get_indices(indices)]
+        return [result for _ in idx]
 
     def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]

@@ -22,17 +22,21 @@ def _obs(n=3, nx=8, ny=6, k=None, forecast=0, seed=0):
 
 def test_window_is_centred_and_zero_padded():
     x = torch.arange(20.0).reshape(1, 1, 5, 4)
-    w = _window(x, torch.tensor([0]), torch.tensor([0]), 1, 1)[0, 0]
-    assert w.tolist() == [[0, 0, 0], [0, 0, 1], [0, 4, 5]]
-    w = _window(x, torch.tensor([2]), torch.tensor([2]), 1, 1)[0, 0]
-    assert w.tolist() == [[5, 6, 7], [9, 10, 11], [13, 14, 15]]
+    w, valid = _window(x, torch.tensor([0]), torch.tensor([0]), 1, 1)
+    assert w[0, 0].tolist() == [[0, 0, 0], [0, 0, 1], [0, 4, 5]]
+    assert valid[0, 0].tolist() == [[0, 0, 0], [0, 1, 1], [0, 1, 1]]
+    w, valid = _window(x, torch.tensor([2]), torch.tensor([2]), 1, 1)
+    assert w[0, 0].tolist() == [[5, 6, 7], [9, 10, 11], [13, 14, 15]]
+    assert valid.all()
+    w, _ = _window(x + 1, torch.tensor([3]), torch.tensor([4]), 1, 1)
+    assert w[0, 0].tolist() == [[15, 16, 0], [19, 20, 0], [0, 0, 0]]
 
 
 @pytest.mark.parametrize("encoder", ["cnn", "mlp"])
 @pytest.mark.parametrize("frame", ["agent", "grid"])
 def test_features_shapes_with_forecast_and_team(encoder, frame):
     s = NetworkSettings(nx=8, ny=6, map_keys=("belief", "forecast"), map_channels=(1, 2),
-                        n_positions=4, crop=5, coarse=3, encoder=encoder, coarse_frame=frame,
+                        n_positions=4, crop=5, coarse_pool=3, encoder=encoder, coarse_frame=frame,
                         features_dim=32)
     out = SearchFeatures(s)(_obs(k=4, forecast=2))
     assert out.shape == (3, 32)

@@ -153,3 +153,63 @@ def check_plot_format(path: Path | None) -> None:
         )
 
 
+
+
+# ---------------------------------------------------------------------------------------
+# dataclass fields as options (CleanRL's ``Args`` with tyro, done with argparse)
+# ---------------------------------------------------------------------------------------
+def field_docs(cls: type) -> dict[str, str]:
+    """The docstring written under each field of dataclass ``cls`` (read from its source)."""
+    import ast
+    import inspect
+
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    body = tree.body[0].body
+    docs: dict[str, str] = {}
+    for node, nxt in zip(body, body[1:], strict=False):
+        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
+                and isinstance(nxt.value.value, str)):
+            docs[node.target.id] = " ".join(nxt.value.value.split())
+    return docs
+
+
+def add_dataclass_arguments(
+    p: argparse.ArgumentParser,
+    cls: type,
+    types: dict[str, Callable[[str], Any]] | None = None,
+    skip: tuple[str, ...] = (),
+) -> None:
+    """One ``--field-name`` option per field of dataclass ``cls``, its help the field's
+    docstring; booleans get ``--x/--no-x``; ``list`` fields are repeatable. ``types``: the
+    argument type of a field (default: from the default value: int, float, str)."""
+    import dataclasses
+
+    docs = field_docs(cls)
+    types = types or {}
+    for f in dataclasses.fields(cls):
+        if f.name in skip:
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        help_text = docs.get(f.name, "").replace("%", "%%")
+        if isinstance(default, bool):
+            p.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction,
+                           default=default, help=help_text)
+        elif isinstance(default, list):
+            p.add_argument(flag, dest=f.name, action="append", default=[],
+                           type=types.get(f.name, str), metavar=f.name.upper(),
+                           help=help_text + " (repeatable)")
+        else:
+            kind = types.get(f.name) or (type(default) if default is not None else str)
+            p.add_argument(flag, dest=f.name, type=kind, default=default,
+                           metavar=f.name.upper(), help=help_text + " (default: %(default)s)")
+
+
+def dataclass_from_namespace(cls: type, args: argparse.Namespace):
+    """An instance of dataclass ``cls`` from the options :func:`add_dataclass_arguments`
+    declared (fields absent from ``args`` keep their defaults)."""
+    import dataclasses
+
+    names = {f.name for f in dataclasses.fields(cls)}
+    return cls(**{k: v for k, v in vars(args).items() if k in names})

@@ -31,6 +31,7 @@ from collections.abc import Sequence
 from train.args import Subcommand, parse_override
 from train.economics import ECONOMICS
 from train.evaluate import EVALUATE
+from train.ppo import TRAIN
 from train.simulate import SIMULATE, output_times
 
 __all__ = ["SUBCOMMANDS", "Subcommand", "build_parser", "main", "output_times", "parse_override"]
@@ -45,7 +46,7 @@ class _Formatter(argparse.RawDescriptionHelpFormatter):
 # ---------------------------------------------------------------------------------------
 # the program
 # ---------------------------------------------------------------------------------------
-SUBCOMMANDS: list[Subcommand] = [SIMULATE, ECONOMICS, EVALUATE]
+SUBCOMMANDS: list[Subcommand] = [SIMULATE, ECONOMICS, TRAIN, EVALUATE]
 """Subcommands in ``--help`` order; later jobs (train, evaluate, paper) are appended here."""
 
 

@@ -622,6 +622,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="catalog key of every sonar's platform (default: the scenario's)")
     p.add_argument("--discount", type=unit_interval, metavar="G",
                    help="per-step discount of greedy-discounted (default: the policy's, 0.7)")
+    p.add_argument("--ppo-path", type=Path, metavar="FILE",
+                   help="weights of the 'ppo' policy: a .pt file with its .json model card "
+                   "(safe), or an SB3 .zip (unpickled: trusted files only) (default: the "
+                   "shipped policy for --sonars)")
     p.add_argument("--set", dest="overrides", action="append", type=parse_override,
                    default=[], metavar="KEY=VALUE",
                    help="override a scenario field (TOML value); repeatable")
@@ -649,6 +653,8 @@ def run(args: argparse.Namespace) -> int:
     if args.equipment is not None:
         overrides["equipment"] = [args.equipment] * args.sonars
     kwargs = {"greedy-discounted": {"discount": args.discount}} if args.discount else {}
+    if args.ppo_path is not None:
+        kwargs["ppo"] = {"path": os.fspath(args.ppo_path)}
     result = evaluate(
         args.scenario,
         args.policies,

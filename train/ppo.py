@@ -1,0 +1,553 @@
+"""``subsearch train``: PPO (Stable-Baselines3) on the native batched search environment.
+
+Read it top to bottom, like CleanRL's ``ppo.py``: the :class:`Args` (one docstring per field,
+each a command-line flag), the seeds, the environments, the network, the callbacks
+(progress, checkpoints, validation), then :func:`train`, which wires them together.
+
+What a run writes in ``--out DIR``:
+
+| file                        | what                                                        |
+|-----------------------------|-------------------------------------------------------------|
+| ``checkpoint.zip``          | the latest SB3 model (every ``--checkpoint-every`` steps, at |
+|                             | the end and on Ctrl-C), written atomically; ``--resume``     |
+|                             | continues from it with its step count                       |
+| ``best.zip``                | the model of the best validation so far                     |
+| ``policy.pt``/``policy.json`` | the safe export of ``best.zip`` (or of the last model      |
+|                             | without validation) and its model card (:mod:`agents.ppo`)   |
+| ``final.pt``/``final.json`` | the safe export of the last model                           |
+| ``tb/``                     | TensorBoard scalars (``tensorboard --logdir DIR/tb``)       |
+| ``args.json``               | the arguments of the run                                    |
+
+Seeds, and why training never sees an evaluation episode. An episode is fixed by the seed
+its env stream was seeded with and its index in the stream (:mod:`subsearch_env.episodes`).
+``subsearch evaluate --seed s`` plays the first episode of seeds drawn in [0, 2**32)
+(:func:`train.evaluate.episode_seeds`). Training streams are seeded in [2**32, 2**33)
+(:func:`train_seeds`) and the held-out validation episodes of the evaluation callback are the
+first episodes of seeds in [2**33, 2**34) (:func:`validation_seeds`): the three sets are
+disjoint by construction.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from train.args import (
+    Subcommand,
+    add_dataclass_arguments,
+    dataclass_from_namespace,
+    dedent,
+    parse_override,
+    positive_float,
+    positive_int,
+)
+
+__all__ = ["TRAIN", "Args", "TrainResult", "train", "train_seeds", "validation_seeds"]
+
+
+# ---------------------------------------------------------------------------------------
+# arguments
+# ---------------------------------------------------------------------------------------
+@dataclass
+class Args:
+    """Settings of one training run (each field is the flag ``--field-name``)."""
+
+    out: str = "runs/ppo"
+    """Output directory (checkpoints, exported policy, TensorBoard logs)."""
+    scenario: str = "benchmark"
+    """Scenario preset name or TOML file."""
+    set: list[str] = field(default_factory=list)
+    """Scenario override KEY=VALUE (TOML value), as in 'subsearch simulate --set'."""
+    sonars: int = 1
+    """K; K > 1 trains one policy shared by the K sonars (parameter-sharing adapter)."""
+    reward_mode: str = "expected"
+    """Env reward mode: 'expected' (the belief's detection probability, low variance) or
+    'event' (the true detection)."""
+    seed: int = 0
+    """Seed of torch, numpy and the training env streams."""
+    total_timesteps: int = 500_000
+    """Agent steps to train for (K sonars: K agent steps per team step), counting resumed
+    steps."""
+    algo: str = "ppo"
+    """'ppo' (SB3 PPO) or 'maskable' (sb3-contrib MaskablePPO with the on-grid move masks)."""
+    num_envs: int = 64
+    """Parallel environments (teams when K > 1), stepped as one batch."""
+    n_steps: int = 64
+    """Rollout length per environment; a rollout is num_envs * K * n_steps agent steps."""
+    batch_size: int = 1024
+    """Minibatch size of the PPO update."""
+    n_epochs: int = 4
+    """Passes over each rollout."""
+    learning_rate: float = 3e-4
+    """Adam learning rate (linearly annealed to 0 with --anneal-lr)."""
+    anneal_lr: bool = False
+    """Anneal the learning rate linearly to 0 over total_timesteps."""
+    gamma: float = 0.995
+    """Discount factor (close to 1: an episode is 48 steps)."""
+    gae_lambda: float = 0.95
+    """GAE lambda."""
+    clip_range: float = 0.2
+    """PPO clip range."""
+    ent_coef: float = 0.01
+    """Entropy bonus coefficient."""
+    vf_coef: float = 0.5
+    """Value loss coefficient."""
+    max_grad_norm: float = 0.5
+    """Gradient clipping norm."""
+    net: list[str] = field(default_factory=list)
+    """Network setting KEY=VALUE of agents.networks.NetworkSettings (e.g. crop=15,
+    encoder=mlp, coarse=8, features_dim=256, pi_hidden=[128])."""
+    checkpoint_every: int = 100_000
+    """Write checkpoint.zip every this many agent steps."""
+    eval_every: int = 50_000
+    """Validate on held-out episodes every this many agent steps (0: never)."""
+    eval_episodes: int = 200
+    """Held-out validation episodes (deterministic policy)."""
+    resume: bool = False
+    """Continue from OUT/checkpoint.zip with its step count (same arguments otherwise)."""
+    threads: int = 0
+    """torch threads (0: torch's default)."""
+    progress: bool = True
+    """Show a progress bar with the env-steps/s (stderr)."""
+    tensorboard: bool = True
+    """Write TensorBoard logs to OUT/tb."""
+
+
+def overrides_of(items: list[Any]) -> dict[str, Any]:
+    """KEY=VALUE strings (or parsed pairs) to a dict, TOML values."""
+    pairs = [parse_override(i) if isinstance(i, str) else tuple(i) for i in items]
+    return dict(pairs)
+
+
+def check_args(a: Args) -> None:
+    """ValueError naming a bad field."""
+    for name in ("sonars", "total_timesteps", "num_envs", "n_steps", "batch_size", "n_epochs",
+                 "checkpoint_every", "eval_episodes"):
+        if getattr(a, name) < 1:
+            raise ValueError(f"{name}={getattr(a, name)!r}: expected an integer >= 1")
+    if a.algo not in ("ppo", "maskable"):
+        raise ValueError(f"algo={a.algo!r} is not one of ['ppo', 'maskable']")
+    if a.eval_every < 0 or a.threads < 0:
+        raise ValueError("eval_every and threads must be >= 0")
+    if not 0.0 < a.gamma <= 1.0:
+        raise ValueError(f"gamma={a.gamma!r}: expected a number in (0, 1]")
+
+
+# ---------------------------------------------------------------------------------------
+# seeds (module docstring: the training, validation and evaluation episodes are disjoint)
+# ---------------------------------------------------------------------------------------
+TRAIN_SEED_BASE = 2**32
+VALIDATION_SEED_BASE = 2**33
+
+
+def train_seeds(seed: int, start_step: int = 0) -> int:
+    """First seed of the training env streams of a run seeded ``seed`` resumed at
+    ``start_step`` (SB3 seeds slot i with this + i): in [2**32, 2**33), above every
+    evaluation seed; a resumed run draws new streams (it does not replay its episodes)."""
+    word = np.random.SeedSequence([int(seed), int(start_step), 0x7EA1]).generate_state(1)[0]
+    return TRAIN_SEED_BASE + (int(word) & 0x7FFFFFFF)
+
+
+def validation_seeds(seed: int, n: int) -> list[int]:
+    """Seeds of the ``n`` held-out validation episodes: in [2**33, 2**34)."""
+    words = np.random.SeedSequence([int(seed), 0x7A11D]).generate_state(n, dtype=np.uint32)
+    return [VALIDATION_SEED_BASE + int(w) for w in words]
+
+
+# ---------------------------------------------------------------------------------------
+# environments
+# ---------------------------------------------------------------------------------------
+def env_kwargs(a: Args) -> dict[str, Any]:
+    return {"scenario": a.scenario, "reward_mode": a.reward_mode, **overrides_of(a.set)}
+
+
+def make_train_env(a: Args):
+    """SB3 ``VecEnv``: :class:`~subsearch_env.sb3.SB3VecEnv` (K = 1) or the
+    parameter-sharing adapter (K > 1, ``num_envs`` teams of K slots)."""
+    if a.sonars == 1:
+        from subsearch_env.sb3 import SB3VecEnv
+
+        return SB3VecEnv(num_envs=a.num_envs, **env_kwargs(a))
+    from subsearch_env.sb3_multi import ParameterSharingVecEnv
+
+    return ParameterSharingVecEnv(n_teams=a.num_envs, n_sonars=a.sonars, **env_kwargs(a))
+
+
+def validate(net, a: Args, seeds: list[int]) -> dict[str, float]:
+    """Deterministic play of ``net`` (a :class:`~agents.networks.SearchActorCritic`) on the
+    first episode of each seed, all in one batch; success rate and mean return."""
+    import torch
+
+    from agents.ppo import observation_tensors
+
+    n, K = len(seeds), a.sonars
+    if K == 1:
+        from subsearch_env import SubSearchVectorEnv
+
+        env = SubSearchVectorEnv(n, **env_kwargs(a))
+        obs, info = env.reset(seed=seeds)
+
+        every = np.ones((n, env.single_action_space.n), dtype=bool)
+
+        def step(actions):
+            obs, r, term, trunc, info = env.step(actions)
+            return obs, info.get("action_mask", every), r, term | trunc, info["detected"]
+
+        mask = info.get("action_mask", every)
+    else:
+        from subsearch_env.sb3_multi import ParameterSharingVecEnv
+
+        env = ParameterSharingVecEnv(n_teams=n, n_sonars=K, **env_kwargs(a))
+        env._seeds = [s for s in seeds for _ in range(K)]  # team b: seeds[b] (see the adapter)
+        obs = env.reset()
+        mask = env.action_masks()
+
+        def step(actions):
+            obs, r, done, infos = env.step(actions)
+            det = np.array([i.get("detected", False) for i in infos[::K]])
+            return obs, env.action_masks(), r.reshape(n, K).mean(1), done[::K], det
+
+    live = np.ones(n, dtype=bool)
+    success = np.zeros(n, dtype=bool)
+    ret = np.zeros(n)
+    with torch.no_grad():
+        while live.any():
+            actions = net.act(observation_tensors(obs, batch=True),
+                              torch.as_tensor(np.asarray(mask, dtype=bool))).numpy()
+            obs, mask, r, done, det = step(actions)
+            ret[live] += r[live]
+            ended = live & done
+            success[ended] = det[ended]
+            live &= ~done
+    env.close()
+    return {"success_rate": float(success.mean()), "mean_return": float(ret.mean())}
+
+
+# ---------------------------------------------------------------------------------------
+# saving
+# ---------------------------------------------------------------------------------------
+def save_atomic(model, path: Path) -> None:
+    """``model.save`` to a temporary file, then ``os.replace`` (a reader never sees half a
+    file; an interrupted save leaves the previous checkpoint)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as fh:
+        model.save(fh)
+    os.replace(tmp, path)
+
+
+def model_card(a: Args, model, wall_s: float, validation: dict | None) -> dict[str, Any]:
+    venv = model.get_env()
+    return {
+        "env": {
+            "scenario": a.scenario,
+            "overrides": overrides_of(a.set),
+            "n_sonars": a.sonars,
+            "reward_mode": a.reward_mode,
+            "action_mode": overrides_of(a.set).get("action_mode", "move"),
+        },
+        "observation_space": {k: list(s.shape) for k, s in venv.observation_space.spaces.items()},
+        "training": {
+            "command": "subsearch train " + " ".join(_argv_of(a)),
+            "args": asdict(a),
+            "algo": a.algo,
+            "num_timesteps": int(model.num_timesteps),
+            "wall_time_s": round(wall_s, 1),
+            "seed": a.seed,
+            "sb3_version": _version("stable_baselines3"),
+            "torch_version": _version("torch"),
+        },
+        "validation": validation,
+    }
+
+
+def _version(module: str) -> str:
+    mod = sys.modules.get(module)
+    return str(getattr(mod, "__version__", "unknown"))
+
+
+def _argv_of(a: Args) -> list[str]:
+    out = []
+    defaults = Args()
+    for k, v in asdict(a).items():
+        if v == getattr(defaults, k) or k == "resume":
+            continue
+        flag = "--" + k.replace("_", "-")
+        if isinstance(v, bool):
+            out.append(flag if v else "--no-" + k.replace("_", "-"))
+        elif isinstance(v, list):
+            out += [x for item in v for x in (flag, str(item))]
+        else:
+            out += [flag, str(v)]
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# callbacks
+# ---------------------------------------------------------------------------------------
+def _callbacks():
+    """The callback classes (defined here so that importing this module needs no SB3)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Progress(BaseCallback):
+        """tqdm bar over the agent steps, with env-steps/s (team steps when K > 1)."""
+
+        def __init__(self, total: int, sonars: int, enabled: bool) -> None:
+            super().__init__()
+            self.total, self.sonars, self.enabled = total, sonars, enabled
+            self.bar = None
+
+        def _on_training_start(self) -> None:
+            from tqdm.auto import tqdm
+
+            self.t0, self.n0 = time.perf_counter(), self.model.num_timesteps
+            self.bar = tqdm(total=self.total, initial=self.n0, unit="step", desc="train",
+                            disable=not self.enabled, dynamic_ncols=True)
+
+        def _on_step(self) -> bool:
+            n = self.model.num_timesteps
+            self.bar.update(n - self.bar.n)
+            return True
+
+        def _on_rollout_end(self) -> None:
+            rate = self.rate()
+            self.bar.set_postfix_str(f"{rate:,.0f} env-steps/s")
+            self.logger.record("time/env_steps_per_s", rate)
+
+        def rate(self) -> float:
+            dt = time.perf_counter() - self.t0
+            return (self.model.num_timesteps - self.n0) / self.sonars / max(dt, 1e-9)
+
+        def _on_training_end(self) -> None:
+            self.bar.close()
+
+    class Checkpoint(BaseCallback):
+        """checkpoint.zip every ``every`` agent steps, atomically."""
+
+        def __init__(self, path: Path, every: int) -> None:
+            super().__init__()
+            self.path, self.every = path, every
+
+        def _on_training_start(self) -> None:
+            self.next = (self.model.num_timesteps // self.every + 1) * self.every
+
+        def _on_step(self) -> bool:
+            if self.model.num_timesteps >= self.next:
+                save_atomic(self.model, self.path)
+                self.next += self.every
+            return True
+
+    class Validation(BaseCallback):
+        """Deterministic play on the held-out validation episodes every ``every`` agent
+        steps (at rollout ends); saves best.zip when the success rate (then the mean
+        return) improves."""
+
+        def __init__(self, a: Args, out: Path, best: tuple | None) -> None:
+            super().__init__()
+            self.a, self.out, self.every = a, out, a.eval_every
+            self.seeds = validation_seeds(a.seed, a.eval_episodes)
+            self.best = best
+            self.history: list[dict] = []
+
+        def _on_training_start(self) -> None:
+            self.next = (self.model.num_timesteps // self.every + 1) * self.every
+
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_end(self) -> None:
+            if self.model.num_timesteps >= self.next:
+                self.run()
+                self.next = (self.model.num_timesteps // self.every + 1) * self.every
+
+        def run(self) -> dict:
+            from agents.ppo import _sb3_network
+
+            res = validate(_sb3_network(self.model), self.a, self.seeds)
+            res["num_timesteps"] = int(self.model.num_timesteps)
+            self.history.append(res)
+            self.logger.record("eval/success_rate", res["success_rate"])
+            self.logger.record("eval/mean_return", res["mean_return"])
+            key = (res["success_rate"], res["mean_return"])
+            if self.best is None or key > tuple(self.best):
+                self.best = key
+                save_atomic(self.model, self.out / "best.zip")
+                (self.out / "best.json").write_text(json.dumps(res) + "\n")
+            return res
+
+    return Progress, Checkpoint, Validation
+
+
+# ---------------------------------------------------------------------------------------
+# training
+# ---------------------------------------------------------------------------------------
+@dataclass
+class TrainResult:
+    """What :func:`train` leaves: the paths and the final step count."""
+
+    out: Path
+    checkpoint: Path
+    policy: Path
+    num_timesteps: int
+    env_steps_per_s: float
+    validation: list[dict]
+
+
+def train(a: Args, extra_callbacks: list | None = None) -> TrainResult:
+    """Train (or, with ``a.resume``, continue) a PPO policy; see the module docstring.
+
+    A ``KeyboardInterrupt`` (Ctrl-C) saves checkpoint.zip and the exports, then is raised
+    again. ``extra_callbacks``: more SB3 callbacks (tests use one that interrupts).
+    """
+    check_args(a)
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.utils import set_random_seed
+
+    from agents.ppo import export_sb3
+    from agents.sb3_features import policy_kwargs, settings_for
+
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt = out / "checkpoint.zip"
+    if a.threads:
+        torch.set_num_threads(a.threads)
+
+    # seeding: torch, numpy, random here; the env streams from train_seeds (not SB3's seed)
+    set_random_seed(a.seed)
+    venv = make_train_env(a)
+    algo_cls = PPO
+    if a.algo == "maskable":
+        from sb3_contrib import MaskablePPO
+
+        algo_cls = MaskablePPO
+
+    best = None
+    if a.resume:
+        if not ckpt.is_file():
+            raise ValueError(f"--resume: no checkpoint at {os.fspath(ckpt)!r}")
+        model = algo_cls.load(ckpt, env=venv, device="cpu")  # our own file (pickled)
+        if (out / "best.json").is_file():
+            b = json.loads((out / "best.json").read_text())
+            best = (b["success_rate"], b["mean_return"])
+    else:
+        settings = settings_for(venv, **overrides_of(a.net))
+        lr: Any = a.learning_rate
+        if a.anneal_lr:
+            def lr(progress_remaining: float, lr0: float = a.learning_rate) -> float:
+                return lr0 * progress_remaining
+        model = algo_cls(
+            "MultiInputPolicy",
+            venv,
+            learning_rate=lr,
+            n_steps=a.n_steps,
+            batch_size=a.batch_size,
+            n_epochs=a.n_epochs,
+            gamma=a.gamma,
+            gae_lambda=a.gae_lambda,
+            clip_range=a.clip_range,
+            ent_coef=a.ent_coef,
+            vf_coef=a.vf_coef,
+            max_grad_norm=a.max_grad_norm,
+            policy_kwargs=policy_kwargs(settings=settings),
+            tensorboard_log=os.fspath(out / "tb") if a.tensorboard else None,
+            device="cpu",
+            verbose=0,
+        )
+    (out / "args.json").write_text(json.dumps(asdict(a), indent=2) + "\n")
+    venv.seed(train_seeds(a.seed, model.num_timesteps))
+    model._last_obs = None  # reset the env with the new seeds at learn()
+
+    Progress, Checkpoint, Validation = _callbacks()
+    progress = Progress(a.total_timesteps, a.sonars, a.progress)
+    callbacks = [progress, Checkpoint(ckpt, a.checkpoint_every)]
+    validation = Validation(a, out, best) if a.eval_every else None
+    if validation is not None:
+        callbacks.append(validation)
+    callbacks += list(extra_callbacks or [])
+
+    start = time.perf_counter()
+    remaining = max(0, a.total_timesteps - model.num_timesteps)
+    interrupted = False
+    try:
+        if remaining:
+            model.learn(remaining, callback=callbacks, reset_num_timesteps=not a.resume,
+                        tb_log_name="ppo")
+    except KeyboardInterrupt:
+        interrupted = True
+    wall = time.perf_counter() - start
+    save_atomic(model, ckpt)
+    if validation is not None and not interrupted and (
+        not validation.history or validation.history[-1]["num_timesteps"] != model.num_timesteps
+    ):
+        validation.run()
+    rate = progress.rate() if remaining and hasattr(progress, "t0") else math.nan
+    best_res = json.loads((out / "best.json").read_text()) if (out / "best.json").is_file() \
+        else None
+    export_sb3(model, out / "final.pt", model_card(a, model, wall, None))
+    src = algo_cls.load(out / "best.zip", device="cpu") if (out / "best.zip").is_file() \
+        else model
+    card = model_card(a, model, wall, best_res)
+    card["training"]["exported"] = "best.zip" if src is not model else "last model"
+    policy = export_sb3(src, out / "policy.pt", card)
+    print(f"{model.num_timesteps:,} agent steps; {rate:,.0f} env-steps/s; wrote {ckpt}, "
+          f"{policy} (+ .json card)" + (f"; best validation {best_res}" if best_res else ""),
+          file=sys.stderr)
+    if interrupted:
+        raise KeyboardInterrupt
+    return TrainResult(out, ckpt, policy, int(model.num_timesteps), rate,
+                       validation.history if validation is not None else [])
+
+
+# ---------------------------------------------------------------------------------------
+# the subcommand
+# ---------------------------------------------------------------------------------------
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``subsearch train``: the fields of :class:`Args`."""
+    add_dataclass_arguments(p, Args, types={
+        "total_timesteps": positive_int, "num_envs": positive_int, "n_steps": positive_int,
+        "batch_size": positive_int, "n_epochs": positive_int, "sonars": positive_int,
+        "checkpoint_every": positive_int, "eval_episodes": positive_int,
+        "learning_rate": positive_float,
+    })
+
+
+def run(args: argparse.Namespace) -> int:
+    """``subsearch train``."""
+    train(dataclass_from_namespace(Args, args))
+    return 0
+
+
+TRAIN = Subcommand(
+    name="train",
+    help="train a PPO search policy (SB3) on the batched environment",
+    description=dedent(
+        """
+        Train PPO (Stable-Baselines3, or sb3-contrib MaskablePPO) with the agent-centred
+        search network of agents/networks.py on the native vector env (--sonars K: one policy
+        shared by the K sonars of each team). Writes checkpoints atomically, validates on
+        held-out episodes (never the training or 'subsearch evaluate' episodes) and keeps the
+        best model, logs to TensorBoard, and exports the policy in the safe format
+        (OUT/policy.pt + policy.json) that make_policy("ppo", path=...) loads.
+        """
+    ),
+    epilog=dedent(
+        """
+        examples:
+          subsearch train --out runs/k1 --total-timesteps 500000
+          subsearch train --out runs/k1 --total-timesteps 1000000 --resume
+          subsearch train --out runs/k4 --sonars 4 --num-envs 16 --net crop=11
+          subsearch evaluate --policies greedy,ppo --ppo-path runs/k1/policy.pt
+        """
+    ),
+    add_arguments=add_arguments,
+    run=run,
+)
