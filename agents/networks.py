@@ -102,24 +102,24 @@ class NetworkSettings:
     """Rows of ``position``: 1 for (N, 2), K for the team env's (N, K, 2)."""
     transform: str = "log1p"
     """Map transform: ``"log1p"`` log(1 + C p), ``"cells"`` C p, ``"linear"`` p."""
-    crop: int = 15
+    crop: int = 11
     """Side of the agent-centred window, in cells (odd)."""
     encoder: str = "mlp"
     """Local-view encoder: ``"mlp"`` (3x faster to train on a CPU) or ``"cnn"``."""
     conv_channels: tuple[int, ...] = (16, 32)
     """``encoder="cnn"``: output channels of each 3x3 convolution (the last has stride 2)."""
-    local_hidden: int = 256
+    local_hidden: int = 128
     """``encoder="mlp"``: width of the one hidden layer on the flattened window."""
     coarse_pool: int = 4
     """Pooling factor of the global view: cells of coarse_pool x coarse_pool grid cells
     (0: no global view)."""
-    coarse_frame: str = "agent"
+    coarse_frame: str = "grid"
     """``"agent"``: the global view re-centred on the observer; ``"grid"``: the plain grid."""
-    features_dim: int = 256
+    features_dim: int = 128
     """Size of the feature vector."""
-    pi_hidden: tuple[int, ...] = (128,)
+    pi_hidden: tuple[int, ...] = (64,)
     """:class:`SearchActorCritic`: hidden widths of the policy head."""
-    vf_hidden: tuple[int, ...] = (128,)
+    vf_hidden: tuple[int, ...] = (64,)
     """:class:`SearchActorCritic`: hidden widths of the value head."""
     activation: str = "tanh"
     """Activation of the heads (``"tanh"``, SB3's default, or ``"relu"``)."""
@@ -282,10 +282,10 @@ class SearchFeatures(nn.Module):
         x = torch.cat(chans, dim=1) if len(chans) > 1 else chans[0]
         # Probabilities below TINY are zero here: the belief holds float32 denormals (far
         # tails of the prior), and arithmetic on denormals is ~40x slower on a CPU.
-        x = x.masked_fill(x < TINY, 0.0)
+        x = torch.where(x > TINY, x, 0.0)
         c = float(s.nx * s.ny)
         if s.transform == "log1p":
-            return torch.log1p(x.clamp_min(0.0) * c)
+            return torch.log1p(x * c)
         if s.transform == "cells":
             return x * c
         return x

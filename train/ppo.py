@@ -114,8 +114,10 @@ class Args:
     """Held-out validation episodes (deterministic policy)."""
     resume: bool = False
     """Continue from OUT/checkpoint.zip with its step count (same arguments otherwise)."""
-    threads: int = 0
-    """torch threads (0: torch's default)."""
+    threads: int = 1
+    """Threads of torch and of the env's numba kernels (0: their defaults). 1 is fastest
+    here: a batch of 64 envs is too small for threads to pay off, and two thread pools
+    spinning on a shared 2-core machine slow each other down by 10x."""
     progress: bool = True
     """Show a progress bar with the env-steps/s (stderr)."""
     tensorboard: bool = True
@@ -419,7 +421,10 @@ def train(a: Args, extra_callbacks: list | None = None) -> TrainResult:
     out.mkdir(parents=True, exist_ok=True)
     ckpt = out / "checkpoint.zip"
     if a.threads:
+        import numba
+
         torch.set_num_threads(a.threads)
+        numba.set_num_threads(min(a.threads, numba.config.NUMBA_NUM_THREADS))
 
     # seeding: torch, numpy, random here; the env streams from train_seeds (not SB3's seed)
     set_random_seed(a.seed)
