@@ -32,6 +32,7 @@ from train.args import Subcommand, parse_override
 from train.economics import ECONOMICS
 from train.evaluate import EVALUATE
 from train.ppo import TRAIN
+from train.render import RENDER
 from train.simulate import SIMULATE, output_times
 
 __all__ = ["SUBCOMMANDS", "Subcommand", "build_parser", "main", "output_times", "parse_override"]
@@ -46,7 +47,7 @@ class _Formatter(argparse.RawDescriptionHelpFormatter):
 # ---------------------------------------------------------------------------------------
 # the program
 # ---------------------------------------------------------------------------------------
-SUBCOMMANDS: list[Subcommand] = [SIMULATE, ECONOMICS, TRAIN, EVALUATE]
+SUBCOMMANDS: list[Subcommand] = [SIMULATE, ECONOMICS, TRAIN, EVALUATE, RENDER]
 """Subcommands in ``--help`` order; later jobs (train, evaluate, paper) are appended here."""
 
 

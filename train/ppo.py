@@ -174,14 +174,19 @@ def env_kwargs(a: Args) -> dict[str, Any]:
 
 def make_train_env(a: Args):
     """SB3 ``VecEnv``: :class:`~subsearch_env.sb3.SB3VecEnv` (K = 1) or the
-    parameter-sharing adapter (K > 1, ``num_envs`` teams of K slots)."""
+    parameter-sharing adapter (K > 1, ``num_envs`` teams of K slots); and the same in a
+    ``VecMonitor`` (episode returns and lengths in the logs)."""
+    from stable_baselines3.common.vec_env import VecMonitor
+
     if a.sonars == 1:
         from subsearch_env.sb3 import SB3VecEnv
 
-        return SB3VecEnv(num_envs=a.num_envs, **env_kwargs(a))
-    from subsearch_env.sb3_multi import ParameterSharingVecEnv
+        venv = SB3VecEnv(num_envs=a.num_envs, **env_kwargs(a))
+    else:
+        from subsearch_env.sb3_multi import ParameterSharingVecEnv
 
-    return ParameterSharingVecEnv(n_teams=a.num_envs, n_sonars=a.sonars, **env_kwargs(a))
+        venv = ParameterSharingVecEnv(n_teams=a.num_envs, n_sonars=a.sonars, **env_kwargs(a))
+    return venv, VecMonitor(venv)
 
 
 def validate(net, a: Args, seeds: list[int]) -> dict[str, float]:
@@ -428,7 +433,7 @@ def train(a: Args, extra_callbacks: list | None = None) -> TrainResult:
 
     # seeding: torch, numpy, random here; the env streams from train_seeds (not SB3's seed)
     set_random_seed(a.seed)
-    venv = make_train_env(a)
+    raw_env, venv = make_train_env(a)
     algo_cls = PPO
     if a.algo == "maskable":
         from sb3_contrib import MaskablePPO
@@ -444,7 +449,7 @@ def train(a: Args, extra_callbacks: list | None = None) -> TrainResult:
             b = json.loads((out / "best.json").read_text())
             best = (b["success_rate"], b["mean_return"])
     else:
-        settings = settings_for(venv, **overrides_of(a.net))
+        settings = settings_for(raw_env, **overrides_of(a.net))
         lr: Any = a.learning_rate
         if a.anneal_lr:
             def lr(progress_remaining: float, lr0: float = a.learning_rate) -> float:

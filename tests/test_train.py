@@ -1,0 +1,162 @@
+"""subsearch train / the PPO policy / render: short CI-safe runs (a few thousand steps)."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from agents import make_policy
+from agents.ppo import PRETRAINED_DIR, load_network
+from subsearch_env import SubSearchEnv, parallel_env
+from train.ppo import (
+    TRAIN_SEED_BASE,
+    VALIDATION_SEED_BASE,
+    Args,
+    train,
+    train_seeds,
+    validation_seeds,
+)
+
+SHORT = ["horizon_steps=12"]
+
+
+def _args(out, **kw):
+    base = dict(out=str(out), set=SHORT, total_timesteps=1024, num_envs=8, n_steps=32,
+                batch_size=128, n_epochs=1, checkpoint_every=512, eval_every=512,
+                eval_episodes=8, progress=False, tensorboard=False)
+    base.update(kw)
+    return Args(**base)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("k1")
+    return train(_args(out, tensorboard=True))
+
+
+def _play(policy, env, seed=0):
+    obs, info = env.reset(seed=seed)
+    done, steps = False, 0
+    while not done:
+        a = policy.act(obs, info)
+        assert env.action_space.contains(a)
+        obs, _, term, trunc, info = env.step(a)
+        done, steps = term or trunc, steps + 1
+    return steps
+
+
+def test_run_writes_checkpoint_that_loads_and_acts(run):
+    from stable_baselines3 import PPO
+
+    assert run.num_timesteps >= 1024
+    model = PPO.load(run.checkpoint)
+    assert model.num_timesteps == run.num_timesteps
+    env = SubSearchEnv(scenario="benchmark", horizon_steps=12)
+    obs, _ = env.reset(seed=0)
+    action, _ = model.predict(obs, deterministic=True)
+    assert env.action_space.contains(int(action))
+    assert _play(make_policy("ppo", env=env, path=run.checkpoint), env) == 12
+    assert (run.out / "best.zip").is_file() and run.validation
+    assert any((run.out / "tb").rglob("events.out.tfevents.*"))
+
+
+def test_exported_weights_load_safely_and_act(run):
+    state = torch.load(run.policy, weights_only=True)
+    assert all(isinstance(v, torch.Tensor) for v in state.values())
+    card = json.loads(Path(run.policy).with_suffix(".json").read_text())
+    assert card["env"]["n_sonars"] == 1 and card["training"]["num_timesteps"] == run.num_timesteps
+    env = SubSearchEnv(scenario="benchmark", horizon_steps=12)
+    assert list(card["observation_space"]) == list(env.observation_space.spaces)
+    policy = make_policy("ppo", env=env, path=run.policy)
+    assert _play(policy, env, seed=3) == 12
+
+
+def test_resume_continues_the_step_count(run, tmp_path):
+    import shutil
+
+    out = tmp_path / "resumed"
+    shutil.copytree(run.out, out)
+    res = train(_args(out, total_timesteps=run.num_timesteps + 512, resume=True))
+    assert res.num_timesteps == run.num_timesteps + 512
+    from stable_baselines3 import PPO
+
+    assert PPO.load(out / "checkpoint.zip").num_timesteps == res.num_timesteps
+
+
+def test_interrupted_run_leaves_a_loadable_checkpoint(tmp_path):
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Interrupt(BaseCallback):
+        def _on_step(self):
+            if self.model.num_timesteps >= 400:
+                raise KeyboardInterrupt
+            return True
+
+    with pytest.raises(KeyboardInterrupt):
+        train(_args(tmp_path, total_timesteps=100_000, eval_every=0),
+              extra_callbacks=[Interrupt()])
+    model = PPO.load(tmp_path / "checkpoint.zip")
+    assert 400 <= model.num_timesteps < 100_000
+    net, card = load_network(tmp_path / "policy.pt")
+    assert card["training"]["num_timesteps"] == model.num_timesteps
+
+
+def test_team_training_and_evaluation(tmp_path):
+    from train.evaluate import evaluate
+
+    res = train(_args(tmp_path, sonars=2, num_envs=4, total_timesteps=512, eval_every=256,
+                      eval_episodes=4))
+    env = parallel_env(n_sonars=2, scenario="benchmark", horizon_steps=12)
+    policy = make_policy("ppo", env=env, path=res.policy)
+    obs, infos = env.reset(seed=0)
+    actions = policy.act(obs, infos)
+    assert set(actions) == set(env.agents)
+    ev = evaluate("benchmark", ["greedy", "ppo"], episodes=3, sonars=2,
+                  overrides={"horizon_steps": 12}, policy_kwargs={"ppo": {"path": res.policy}})
+    assert ev.summary["ppo"]["episodes"] == 3
+
+
+def test_seed_ranges_are_disjoint():
+    from train.evaluate import episode_seeds
+
+    ev = episode_seeds(0, 1000)
+    assert max(ev) < TRAIN_SEED_BASE
+    assert TRAIN_SEED_BASE <= train_seeds(0) < VALIDATION_SEED_BASE - 10_000
+    assert train_seeds(0, 0) != train_seeds(0, 1024)
+    seeds = validation_seeds(0, 50)
+    assert all(VALIDATION_SEED_BASE <= s < 2 * VALIDATION_SEED_BASE for s in seeds)
+
+
+def test_render_writes_one_frame_per_step(tmp_path):
+    from PIL import Image
+
+    from train.cli import main
+
+    out = tmp_path / "episode.gif"
+    assert main(["render", "--policy", "greedy", "--seed", "2", "--out", str(out),
+                 "--set", "horizon_steps=6"]) == 0
+    env = SubSearchEnv(scenario="benchmark", horizon_steps=6)
+    steps = _play(make_policy("greedy", env=env), env, seed=2)
+    with Image.open(out) as im:
+        assert im.n_frames == steps
+
+
+@pytest.mark.parametrize("weights", sorted(PRETRAINED_DIR.glob("*.pt")), ids=lambda p: p.name)
+def test_shipped_policy_loads_and_acts(weights):
+    net, card = load_network(weights)
+    k = card["env"]["n_sonars"]
+    kw = dict(card["env"]["overrides"])
+    if k == 1:
+        env = SubSearchEnv(scenario=card["env"]["scenario"], **kw)
+        space = env.observation_space
+        assert make_policy("ppo", env=env).act(*env.reset(seed=0)) in range(9)
+    else:
+        env = parallel_env(n_sonars=k, scenario=card["env"]["scenario"], **kw)
+        space = env.observation_space(env.possible_agents[0])
+        obs, infos = env.reset(seed=0)
+        assert set(make_policy("ppo", env=env).act(obs, infos)) == set(env.agents)
+    assert {key: list(s.shape) for key, s in space.spaces.items()} == card["observation_space"]
+    assert np.isfinite(float(next(iter(net.parameters())).sum()))
