@@ -113,7 +113,7 @@ class NetworkSettings:
     coarse_pool: int = 4
     """Pooling factor of the global view: cells of coarse_pool x coarse_pool grid cells
     (0: no global view)."""
-    coarse_frame: str = "grid"
+    coarse_frame: str = "agent"
     """``"agent"``: the global view re-centred on the observer; ``"grid"``: the plain grid."""
     features_dim: int = 128
     """Size of the feature vector."""

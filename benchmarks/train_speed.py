@@ -4,7 +4,8 @@ Prints env-steps/s of whole PPO iterations (rollout + update, SB3's own loop) fo
 
 * ours: the default :class:`agents.networks.NetworkSettings` on ``benchmark`` through
   :class:`subsearch_env.sb3.SB3VecEnv` (64 envs, ``reward_mode="expected"``) with the
-  default PPO settings of :class:`train.ppo.Args` (n_steps 64, batch 1024, 4 epochs);
+  default settings of :class:`train.ppo.Args` (MaskablePPO, n_steps 64, batch 1024,
+  4 epochs);
 * reference: SB3 PPO ``MlpPolicy`` (64x64) on 64 ``CartPole-v1`` in a ``DummyVecEnv``, same
   PPO settings;
 * the env alone (random actions), to show what share of the time training takes;
@@ -14,7 +15,8 @@ and the ratio ours / reference. Target (issue 12): at least 3,000 env-steps/s fo
 (``--threads 2`` to compare). The rounds alternate ours and the reference; the best round of
 each is reported (the machine is shared and its speed varies).
 
-Usage: ``python benchmarks/train_speed.py [--steps 32768] [--rounds 2] [--threads 1]``.
+Usage: ``python benchmarks/train_speed.py [--steps 32768] [--rounds 2] [--threads 1]``
+(from a source tree that is not the installed one: ``PYTHONPATH=.``).
 Not a test: nothing here asserts on time.
 """
 
@@ -59,7 +61,10 @@ def main() -> None:
 
     def ours():
         venv = SB3VecEnv(num_envs=a.num_envs, scenario="benchmark", reward_mode="expected")
-        return PPO("MultiInputPolicy", venv, policy_kwargs=policy_kwargs(venv), **ppo_kw)
+        algo = PPO
+        if a.algo == "maskable":
+            from sb3_contrib import MaskablePPO as algo
+        return algo("MultiInputPolicy", venv, policy_kwargs=policy_kwargs(venv), **ppo_kw)
 
     def cartpole():
         return PPO("MlpPolicy", make_vec_env("CartPole-v1", n_envs=a.num_envs), **ppo_kw)

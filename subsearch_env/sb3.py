@@ -92,7 +92,9 @@ class SB3VecEnv(VecEnv):
     # ------------------------------------------------------------------ attributes
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         # Called by VecEnv.__init__ for render_mode before our own state exists.
-        value = getattr(self.venv, attr_name)
+        # action_masks: ours (sb3-contrib asks get_attr whether masking is supported).
+        value = self.action_masks if attr_name == "action_masks" else getattr(self.venv,
+                                                                               attr_name)
         return [value for _ in self._get_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from agents import make_policy
-from agents.ppo import PRETRAINED_DIR, load_network
+from agents.ppo import PRETRAINED_DIR, load_network, load_sb3
 from subsearch_env import SubSearchEnv, parallel_env
 from train.ppo import (
     TRAIN_SEED_BASE,
@@ -48,10 +48,8 @@ def _play(policy, env, seed=0):
 
 
 def test_run_writes_checkpoint_that_loads_and_acts(run):
-    from stable_baselines3 import PPO
-
     assert run.num_timesteps >= 1024
-    model = PPO.load(run.checkpoint)
+    model = load_sb3(run.checkpoint)
     assert model.num_timesteps == run.num_timesteps
     env = SubSearchEnv(scenario="benchmark", horizon_steps=12)
     obs, _ = env.reset(seed=0)
@@ -80,13 +78,10 @@ def test_resume_continues_the_step_count(run, tmp_path):
     shutil.copytree(run.out, out)
     res = train(_args(out, total_timesteps=run.num_timesteps + 512, resume=True))
     assert res.num_timesteps == run.num_timesteps + 512
-    from stable_baselines3 import PPO
-
-    assert PPO.load(out / "checkpoint.zip").num_timesteps == res.num_timesteps
+    assert load_sb3(out / "checkpoint.zip").num_timesteps == res.num_timesteps
 
 
 def test_interrupted_run_leaves_a_loadable_checkpoint(tmp_path):
-    from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Interrupt(BaseCallback):
@@ -98,10 +93,15 @@ def test_interrupted_run_leaves_a_loadable_checkpoint(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         train(_args(tmp_path, total_timesteps=100_000, eval_every=0),
               extra_callbacks=[Interrupt()])
-    model = PPO.load(tmp_path / "checkpoint.zip")
+    model = load_sb3(tmp_path / "checkpoint.zip")
     assert 400 <= model.num_timesteps < 100_000
     net, card = load_network(tmp_path / "policy.pt")
     assert card["training"]["num_timesteps"] == model.num_timesteps
+
+
+def test_plain_ppo_runs(tmp_path):
+    res = train(_args(tmp_path, algo="ppo", total_timesteps=256, eval_every=0))
+    assert type(load_sb3(res.checkpoint)).__name__ == "PPO"
 
 
 def test_team_training_and_evaluation(tmp_path):

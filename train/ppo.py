@@ -77,8 +77,9 @@ class Args:
     total_timesteps: int = 500_000
     """Agent steps to train for (K sonars: K agent steps per team step), counting resumed
     steps."""
-    algo: str = "ppo"
-    """'ppo' (SB3 PPO) or 'maskable' (sb3-contrib MaskablePPO with the on-grid move masks)."""
+    algo: str = "maskable"
+    """'maskable' (sb3-contrib MaskablePPO with the on-grid move masks: learns faster here,
+    docs/training.md) or 'ppo' (SB3 PPO)."""
     num_envs: int = 64
     """Parallel environments (teams when K > 1), stepped as one batch."""
     n_steps: int = 64
@@ -87,7 +88,7 @@ class Args:
     """Minibatch size of the PPO update."""
     n_epochs: int = 4
     """Passes over each rollout."""
-    learning_rate: float = 3e-4
+    learning_rate: float = 1e-3
     """Adam learning rate (linearly annealed to 0 with --anneal-lr)."""
     anneal_lr: bool = False
     """Anneal the learning rate linearly to 0 over total_timesteps."""
@@ -97,7 +98,7 @@ class Args:
     """GAE lambda."""
     clip_range: float = 0.2
     """PPO clip range."""
-    ent_coef: float = 0.01
+    ent_coef: float = 0.003
     """Entropy bonus coefficient."""
     vf_coef: float = 0.5
     """Value loss coefficient."""
@@ -554,7 +555,8 @@ TRAIN = Subcommand(
         examples:
           subsearch train --out runs/k1 --total-timesteps 500000
           subsearch train --out runs/k1 --total-timesteps 1000000 --resume
-          subsearch train --out runs/k4 --sonars 4 --num-envs 16 --net crop=11
+          subsearch train --out runs/k4 --sonars 4 --num-envs 16 --net crop=13
+          subsearch train --out runs/plain --algo ppo --net coarse_frame=grid
           subsearch evaluate --policies greedy,ppo --ppo-path runs/k1/policy.pt
         """
     ),
