@@ -62,6 +62,8 @@ from typing import Any
 
 import numpy as np
 
+from train.args import Subcommand, dedent
+
 __all__ = [
     "CELL_EDGES",
     "Calibration",
@@ -771,7 +773,9 @@ examples:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``subsearch calibration``."""
     from agents import POLICIES
-    from train.cli import _int, _positive_int, parse_override
+    from train.args import integer as _int
+    from train.args import parse_override
+    from train.args import positive_int as _positive_int
 
     p.add_argument("--scenario", default="benchmark", metavar="NAME|FILE.toml",
                    help="preset name or scenario TOML file (default: %(default)s)")
@@ -805,7 +809,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """``subsearch calibration``."""
-    from train.cli import _check_output_path, _check_plot_format
+    from train.args import check_output_path as _check_output_path
+    from train.args import check_plot_format as _check_plot_format
 
     md, png = args.md, args.png
     if args.json is not None:
@@ -825,3 +830,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {path}")
     return 0
 
+
+
+CALIBRATION = Subcommand(
+    name="calibration",
+    help="reliability of the belief a policy sees (predicted vs observed detections)",
+    description=dedent(DESCRIPTION),
+    epilog=dedent(EPILOG),
+    add_arguments=add_arguments,
+    run=run,
+)

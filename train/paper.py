@@ -43,6 +43,8 @@ from typing import Any
 
 import numpy as np
 
+from train.args import Subcommand, dedent
+
 __all__ = [
     "PAPER",
     "TIMING_PREFIX",
@@ -315,7 +317,7 @@ def run_drift(out: Path, particles: int, hours: float, seed: int, bar,
     from subsearch_env.drift import simulate
     from subsearch_env.plots import plot_drift
     from subsearch_env.scenario import load_scenario
-    from train.cli import output_times
+    from train.simulate import output_times
 
     duration = hours * 3600.0
     times = output_times(duration, 600.0)
@@ -1131,7 +1133,9 @@ examples:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``subsearch paper``."""
-    from train.cli import _int, _positive_float, _positive_int
+    from train.args import integer as _int
+    from train.args import positive_float as _positive_float
+    from train.args import positive_int as _positive_int
 
     p.add_argument("--out", type=Path, required=True, metavar="DIR",
                    help="directory for report.md and its figures (created if missing)")
@@ -1163,3 +1167,13 @@ def run(args: argparse.Namespace) -> int:
                         seed=args.seed, progress=args.progress)
     print(f"wrote {path}")
     return 0
+
+
+PAPER = Subcommand(
+    name="paper",
+    help="re-run the paper's §4 experiments; write DIR/report.md beside the printed numbers",
+    description=dedent(DESCRIPTION),
+    epilog=dedent(EPILOG),
+    add_arguments=add_arguments,
+    run=run,
+)
