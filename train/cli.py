@@ -32,7 +32,7 @@ from train.args import Subcommand, parse_override
 from train.calibration import CALIBRATION
 from train.economics import ECONOMICS
 from train.evaluate import EVALUATE
-from train.paper import PAPER
+from train.paper import PAPER_COMMAND
 from train.ppo import TRAIN
 from train.render import RENDER
 from train.simulate import SIMULATE, output_times
@@ -50,7 +50,7 @@ class _Formatter(argparse.RawDescriptionHelpFormatter):
 # the program
 # ---------------------------------------------------------------------------------------
 SUBCOMMANDS: list[Subcommand] = [
-    SIMULATE, ECONOMICS, TRAIN, EVALUATE, CALIBRATION, RENDER, PAPER,
+    SIMULATE, ECONOMICS, TRAIN, EVALUATE, CALIBRATION, RENDER, PAPER_COMMAND,
 ]
 """Subcommands in ``--help`` order; later jobs (train, evaluate, paper) are appended here."""
 

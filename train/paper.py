@@ -1169,7 +1169,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-PAPER = Subcommand(
+PAPER_COMMAND = Subcommand(
     name="paper",
     help="re-run the paper's §4 experiments; write DIR/report.md beside the printed numbers",
     description=dedent(DESCRIPTION),
