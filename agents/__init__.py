@@ -17,6 +17,10 @@ facts of the env in an :class:`EnvSpec`). The same policy plays the Gymnasium en
 | `random`            | uniformly random on-grid moves / cells                               |
 
 (``ppo`` is provided by the training issue.)
+
+Policies loaded from a file are named ``PREFIX:PATH`` (:data:`LOADERS`): ``rllib:PATH``
+restores an RLlib checkpoint of ``subsearch train --backend rllib`` and acts greedily
+(:mod:`agents.rllib_policy`; needs the ``[rllib]`` extra).
 """
 
 from __future__ import annotations
@@ -37,7 +41,21 @@ POLICIES: dict[str, type] = {
 }
 """Policy classes by name; each is built as ``cls(spec, **kwargs)``."""
 
+LOADERS: dict[str, str] = {
+    "rllib": "agents.rllib_policy:RLlibPolicy",
+}
+"""Policies loaded from a file, by prefix: ``"PREFIX:PATH"`` builds ``cls(spec, PATH,
+**kwargs)`` with ``cls`` named ``"module:Class"`` here (imported only when used)."""
+
+
+def is_policy_name(name: str) -> bool:
+    """True for a name of :data:`POLICIES` or a ``PREFIX:PATH`` of :data:`LOADERS` (the
+    path is checked when the policy is built)."""
+    prefix, sep, rest = str(name).partition(":")
+    return name in POLICIES or bool(sep and prefix in LOADERS and rest)
+
 __all__ = [
+    "LOADERS",
     "POLICIES",
     "DiscountedGreedyPolicy",
     "EnvSpec",
@@ -49,17 +67,29 @@ __all__ = [
     "SectorPolicy",
     "SweepPolicy",
     "TeamView",
+    "is_policy_name",
     "make_policy",
 ]
 
 
 def make_policy(name: str, env=None, spec: EnvSpec | None = None, **kwargs: Any) -> Policy:
     """A policy by name for ``env`` (a SubSearch Gymnasium, vector or PettingZoo env), or for
-    an explicit :class:`EnvSpec`; ``kwargs`` go to the policy's constructor."""
-    if name not in POLICIES:
-        raise ValueError(f"policy={name!r} is not one of {sorted(POLICIES)}")
+    an explicit :class:`EnvSpec`; ``kwargs`` go to the policy's constructor. ``name`` may
+    also be ``PREFIX:PATH`` (:data:`LOADERS`), e.g. ``"rllib:runs/rllib/checkpoint"``."""
+    if not is_policy_name(name):
+        raise ValueError(
+            f"policy={name!r} is not one of {sorted(POLICIES)} nor PREFIX:PATH with a "
+            f"prefix of {sorted(LOADERS)}"
+        )
     if spec is None:
         if env is None:
             raise ValueError("make_policy needs env= or spec=")
         spec = EnvSpec.of(env)
-    return POLICIES[name](spec, **kwargs)
+    if name in POLICIES:
+        return POLICIES[name](spec, **kwargs)
+    prefix, _, path = name.partition(":")
+    module_name, _, cls_name = LOADERS[prefix].partition(":")
+    import importlib
+
+    cls = getattr(importlib.import_module(module_name), cls_name)
+    return cls(spec, path, **kwargs)

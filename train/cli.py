@@ -539,9 +539,57 @@ EVALUATE = Subcommand(
 
 
 # ---------------------------------------------------------------------------------------
+# train: one subcommand, one --backend per training engine
+# ---------------------------------------------------------------------------------------
+TRAIN_BACKENDS = ("sb3", "rllib")
+
+
+def _add_train_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--backend", choices=TRAIN_BACKENDS, default="sb3",
+                   help="training engine: 'sb3' (Stable-Baselines3 on the native vector env) "
+                   "or 'rllib' (Ray RLlib, one machine or a cluster) (default: %(default)s)")
+    from train.rllib_ppo import add_arguments
+
+    add_arguments(p)
+
+
+def _run_train(args: argparse.Namespace) -> int:
+    if args.backend == "rllib":
+        from train.rllib_ppo import run
+
+        return run(args)
+    raise ValueError("--backend sb3: the SB3 trainer is not in this build; use --backend rllib")
+
+
+def _train_epilog() -> str:
+    from train.rllib_ppo import EPILOG
+
+    return _dedent(EPILOG)
+
+
+TRAIN = Subcommand(
+    name="train",
+    help="train a PPO search policy (Stable-Baselines3, or Ray RLlib on one machine or a cluster)",
+    description=_dedent(
+        """
+        Train PPO on the search environment (--sonars K >= 2: the multi-sonar env, one
+        policy shared by all sonars) with the project's search network (agents.networks:
+        agent-centred belief crop through a small CNN, coarse global view, position and
+        time). --backend rllib runs Ray RLlib with --env-runners processes of
+        --envs-per-runner environments each, writes checkpoints and resumes; --address auto
+        runs the same command on a Ray cluster.
+        """
+    ),
+    epilog=_train_epilog(),
+    add_arguments=_add_train_arguments,
+    run=_run_train,
+)
+
+
+# ---------------------------------------------------------------------------------------
 # the program
 # ---------------------------------------------------------------------------------------
-SUBCOMMANDS: list[Subcommand] = [SIMULATE, ECONOMICS, EVALUATE]
+SUBCOMMANDS: list[Subcommand] = [SIMULATE, ECONOMICS, TRAIN, EVALUATE]
 """Subcommands in ``--help`` order; later jobs (train, evaluate, paper) are appended here."""
 
 

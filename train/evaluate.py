@@ -492,7 +492,7 @@ def evaluate(
     """Play every policy (plus ``greedy``, the reference) on the same ``episodes`` seeded
     episodes and summarise (module docstring). ``policy_kwargs``: constructor arguments by
     policy name (e.g. ``{"greedy-discounted": {"discount": 0.9}}``)."""
-    from agents import POLICIES
+    from agents import POLICIES, is_policy_name
     from subsearch_env.scenario import Scenario, load_scenario
 
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
@@ -501,8 +501,9 @@ def evaluate(
         raise ValueError(f"sonars={sonars!r}: expected an integer >= 1")
     names = list(dict.fromkeys(policies))
     for name in names:
-        if name not in POLICIES:
-            raise ValueError(f"policy={name!r} is not one of {sorted(POLICIES)}")
+        if not is_policy_name(name):
+            raise ValueError(f"policy={name!r} is not one of {sorted(POLICIES)} nor "
+                             "rllib:PATH")
     if REFERENCE not in names:
         names.insert(0, REFERENCE)
     policy_kwargs = policy_kwargs or {}
@@ -569,19 +570,21 @@ examples:
   subsearch evaluate --policies greedy,sweep,random --action-mode cell --episodes 100
   subsearch evaluate --sonars 3 --episodes 100 --json results/three-sonars.json
   subsearch evaluate --scenario paper-drift --set horizon_steps=16 --discount 0.9
+  subsearch evaluate --policies greedy,rllib:runs/rllib/checkpoint --episodes 200
 """
 
 
 def _policy_list(text: str) -> list[str]:
-    from agents import POLICIES
+    from agents import POLICIES, is_policy_name
 
     names = [t.strip() for t in text.split(",") if t.strip()]
     if not names:
         raise argparse.ArgumentTypeError("expected a comma-separated list of policy names")
     for n in names:
-        if n not in POLICIES:
+        if not is_policy_name(n):
             raise argparse.ArgumentTypeError(
-                f"unknown policy {n!r}; choose from {', '.join(POLICIES)}"
+                f"unknown policy {n!r}; choose from {', '.join(POLICIES)}, or rllib:PATH "
+                "(an RLlib checkpoint of `subsearch train --backend rllib`)"
             )
     return names
 

@@ -384,7 +384,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from train.cli import _int, _positive_int, parse_override
 
     d = Args()
-    g = p.add_argument_group("RLlib backend (--backend rllib)")
+    group = p.add_argument_group("RLlib backend (--backend rllib)")
+
+    class _Group:
+        """Adds an option unless the parser already has it (the other backend's options of
+        the same name and meaning, e.g. --scenario or --seed, are shared, not repeated)."""
+
+        def add_argument(self, *flags: str, **kw: Any) -> None:
+            if any(f in p._option_string_actions for f in flags):
+                return
+            group.add_argument(*flags, **kw)
+
+    g = _Group()
     g.add_argument("--scenario", default=d.scenario, metavar="NAME|FILE.toml",
                    help="preset name or scenario TOML file (default: %(default)s)")
     g.add_argument("--sonars", type=_positive_int, default=d.sonars, metavar="K",
@@ -434,6 +445,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def args_from_namespace(ns: argparse.Namespace) -> Args:
+    """:class:`Args` from the options of :func:`add_arguments`."""
     return Args(
         scenario=ns.scenario, sonars=ns.sonars, action_mode=ns.action_mode,
         reward_mode=ns.reward_mode, overrides=dict(ns.overrides), network=dict(ns.network),
