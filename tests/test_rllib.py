@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 
 import numpy as np
 import pytest
@@ -18,8 +19,9 @@ import pytest
 from agents import EnvSpec, is_policy_name, make_policy
 
 HAVE_RAY = importlib.util.find_spec("ray") is not None
+#: CI's rllib venv sets SUBSEARCH_REQUIRE_RAY=1: there a missing ray fails instead of skipping.
 needs_ray = pytest.mark.skipif(
-    not HAVE_RAY,
+    not HAVE_RAY and not os.environ.get("SUBSEARCH_REQUIRE_RAY"),
     reason="Ray RLlib is not installed: pip install -e '.[rllib]' to run the RLlib backend "
     "tests (.ci/run does, in its second venv)",
 )
