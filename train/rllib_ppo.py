@@ -124,7 +124,8 @@ class Args:
     """Ray cluster address (``"auto"``: the cluster this node joined with ``ray start``);
     ``None`` starts a local Ray."""
     num_cpus: int | None = None
-    """CPUs of a local Ray (``None``: every core of the machine); ignored with ``address``."""
+    """CPUs of a local Ray (``None``: every core of the machine), raised to env_runners + 1
+    (each runner and the driver's learner take one); ignored with ``address``."""
     runner_threads: int = 1
     """``NUMBA_NUM_THREADS`` of every env runner (0: leave numba's default, every core)."""
     verbose: bool = True
@@ -265,8 +266,17 @@ def init_ray(args: Args) -> bool:
     if args.address:
         ray.init(address=args.address, **kw)
     else:
-        ray.init(num_cpus=args.num_cpus, **kw)
+        ray.init(num_cpus=local_cpus(args), **kw)
     return True
+
+
+def local_cpus(args: Args) -> int:
+    """Logical CPUs of a local Ray: ``num_cpus``, else every core, but at least one per env
+    runner plus one for the driver (its learner), or PPO would wait for CPUs forever."""
+    need = int(args.env_runners) + 1
+    if args.num_cpus is not None:
+        return max(int(args.num_cpus), need)
+    return max(os.cpu_count() or 1, need)
 
 
 def _metric(result: dict[str, Any], *path: str, default: float = math.nan) -> float:
