@@ -86,8 +86,8 @@ class Args:
     iterations: int = 100
     """Stop after this many PPO iterations (counted across resumes)."""
     timesteps: int | None = None
-    """Also stop once this many env steps (agent steps of all sonars in the team env:
-    RLlib's ``num_env_steps_sampled_lifetime`` counts team steps) have been sampled."""
+    """Also stop once this many env steps have been sampled (RLlib's
+    ``num_env_steps_sampled_lifetime``; in the team env one step of the whole team)."""
     env_runners: int = 1
     """Remote env runner processes (0: sample in the driver process)."""
     envs_per_runner: int = 16
