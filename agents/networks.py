@@ -23,6 +23,7 @@ N_g = ix + nx * iy, so ``reshape(ny, nx)`` gives rows from the south):
 Inside (all tensor ops, batched; no Python loop over the batch):
 
 1. Map channels: every map key reshaped to (N, c, ny, nx) and stacked to (N, M, ny, nx), then
+   values below 1e-30 set to 0 (float32 denormals are slow on a CPU), then
    transformed (``transform``): ``"log1p"`` = log(1 + C p) (a uniform belief is log 2; a
    sharp peak does not swamp the rest), ``"cells"`` = C p, ``"linear"`` = p.
 2. The observer's cell (ix, iy) from its position (the first row in the team env).
@@ -31,11 +32,12 @@ Inside (all tensor ops, batched; no Python loop over the batch):
    is not mistaken for an empty sea): (N, M + 1, crop, crop). Encoded by a small CNN
    (``encoder="cnn"``: ``conv_channels`` 3x3 convolutions, the last with stride 2) or an MLP
    (``encoder="mlp"``) on the flattened window.
-4. **Coarse global view**: the maps re-centred on the observer in a (2 ny - 1, 2 nx - 1)
-   window (every cell of the grid is in it wherever the observer is; ``coarse_frame=
-   "agent"``), or the plain grid (``coarse_frame="grid"``), average-pooled to ``coarse`` x
-   ``coarse`` cells, times the pooled area (mass preserved under ``"cells"``), plus the
-   on-grid channel: (N, M + 1, coarse, coarse), flattened. ``coarse=0`` drops it.
+4. **Coarse global view**: the maps summed over blocks of ``coarse_pool`` x ``coarse_pool``
+   cells (mass preserved under ``"cells"``; zero-padded to a multiple), plus the on-grid
+   fraction of each block: (N, M + 1, cy, cx) with cy = ceil(ny / coarse_pool). With
+   ``coarse_frame="agent"`` it is re-centred on the observer's block in a (2 cy - 1,
+   2 cx - 1) window (the whole grid is in it wherever the observer is), zero outside; with
+   ``"grid"`` it stays in the grid frame. Flattened. ``coarse_pool=0`` drops it.
 5. **Vector**: the observer's position (2), the other sonars' offsets from it (2 (K - 1),
    team env) and every other key flattened.
 6. Concatenated and passed through one Linear + ReLU to ``features_dim``.
@@ -69,6 +71,7 @@ __all__ = [
 ]
 
 TRANSFORMS = ("log1p", "cells", "linear")
+TINY = 1e-30
 ENCODERS = ("cnn", "mlp")
 FRAMES = ("agent", "grid")
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
@@ -99,23 +102,24 @@ class NetworkSettings:
     """Rows of ``position``: 1 for (N, 2), K for the team env's (N, K, 2)."""
     transform: str = "log1p"
     """Map transform: ``"log1p"`` log(1 + C p), ``"cells"`` C p, ``"linear"`` p."""
-    crop: int = 15
+    crop: int = 11
     """Side of the agent-centred window, in cells (odd)."""
-    encoder: str = "cnn"
-    """Local-view encoder: ``"cnn"`` or ``"mlp"``."""
+    encoder: str = "mlp"
+    """Local-view encoder: ``"mlp"`` (3x faster to train on a CPU) or ``"cnn"``."""
     conv_channels: tuple[int, ...] = (16, 32)
     """``encoder="cnn"``: output channels of each 3x3 convolution (the last has stride 2)."""
-    local_hidden: int = 256
+    local_hidden: int = 128
     """``encoder="mlp"``: width of the one hidden layer on the flattened window."""
-    coarse: int = 8
-    """Side of the pooled global view (0: none)."""
-    coarse_frame: str = "agent"
+    coarse_pool: int = 4
+    """Pooling factor of the global view: cells of coarse_pool x coarse_pool grid cells
+    (0: no global view)."""
+    coarse_frame: str = "grid"
     """``"agent"``: the global view re-centred on the observer; ``"grid"``: the plain grid."""
-    features_dim: int = 256
+    features_dim: int = 128
     """Size of the feature vector."""
-    pi_hidden: tuple[int, ...] = (128,)
+    pi_hidden: tuple[int, ...] = (64,)
     """:class:`SearchActorCritic`: hidden widths of the policy head."""
-    vf_hidden: tuple[int, ...] = (128,)
+    vf_hidden: tuple[int, ...] = (64,)
     """:class:`SearchActorCritic`: hidden widths of the value head."""
     activation: str = "tanh"
     """Activation of the heads (``"tanh"``, SB3's default, or ``"relu"``)."""
@@ -140,7 +144,7 @@ class NetworkSettings:
         check("crop", self.crop >= 1 and self.crop % 2 == 1, "an odd integer >= 1")
         check("encoder", self.encoder in ENCODERS, f"one of {ENCODERS}")
         check("conv_channels", len(self.conv_channels) >= 1, "at least one layer")
-        check("coarse", self.coarse >= 0, "an integer >= 0")
+        check("coarse_pool", self.coarse_pool >= 0, "an integer >= 0")
         check("coarse_frame", self.coarse_frame in FRAMES, f"one of {FRAMES}")
         check("features_dim", self.features_dim >= 1, "an integer >= 1")
         check("activation", self.activation in ACTIVATIONS, f"one of {sorted(ACTIVATIONS)}")
@@ -220,15 +224,17 @@ def own_cell(position: torch.Tensor, nx: int, ny: int) -> tuple[torch.Tensor, to
 
 def _window(maps: torch.Tensor, ix: torch.Tensor, iy: torch.Tensor, hx: int, hy: int):
     """(N, M, 2 hy + 1, 2 hx + 1) windows of ``maps`` (N, M, ny, nx) centred on (ix, iy),
-    zero outside the grid (one zero-padded copy and one gather)."""
+    zero outside the grid, and the (N, 1, h, w) float mask of the cells on the grid: one
+    gather of clamped indices (no padded copy of the maps)."""
     n, m, ny, nx = maps.shape
-    padded = F.pad(maps, (hx, hx, hy, hy))  # (N, M, ny + 2 hy, nx + 2 hx)
-    rows = iy[:, None] + torch.arange(2 * hy + 1, device=maps.device)  # (N, h)
-    cols = ix[:, None] + torch.arange(2 * hx + 1, device=maps.device)  # (N, w)
-    width = nx + 2 * hx
-    flat = (rows[:, :, None] * width + cols[:, None, :]).reshape(n, 1, -1)  # (N, 1, h w)
-    out = torch.gather(padded.reshape(n, m, -1), 2, flat.expand(n, m, flat.shape[-1]))
-    return out.reshape(n, m, 2 * hy + 1, 2 * hx + 1)
+    rows = iy[:, None] + torch.arange(-hy, hy + 1, device=maps.device)  # (N, h)
+    cols = ix[:, None] + torch.arange(-hx, hx + 1, device=maps.device)  # (N, w)
+    valid = ((rows >= 0) & (rows < ny))[:, :, None] & ((cols >= 0) & (cols < nx))[:, None, :]
+    flat = rows.clamp(0, ny - 1)[:, :, None] * nx + cols.clamp(0, nx - 1)[:, None, :]
+    flat = flat.reshape(n, 1, -1).expand(n, m, -1)
+    out = torch.gather(maps.reshape(n, m, -1), 2, flat).reshape(n, m, 2 * hy + 1, 2 * hx + 1)
+    valid = valid[:, None].to(maps.dtype)
+    return out * valid, valid
 
 
 class SearchFeatures(nn.Module):
@@ -255,7 +261,11 @@ class SearchFeatures(nn.Module):
             )
         with torch.no_grad():
             n_local = self.local(torch.zeros(1, m, s.crop, s.crop)).shape[1]
-        n_coarse = m * s.coarse * s.coarse
+        cy, cx = (-(-s.ny // s.coarse_pool), -(-s.nx // s.coarse_pool)) if s.coarse_pool \
+            else (0, 0)
+        if s.coarse_frame == "agent":
+            cy, cx = max(2 * cy - 1, 0), max(2 * cx - 1, 0)
+        n_coarse = m * cy * cx
         n_vector = 2 + 2 * (s.n_positions - 1) + sum(s.vector_dims)
         self.head = nn.Sequential(nn.Linear(n_local + n_coarse + n_vector, s.features_dim),
                                   nn.ReLU())
@@ -270,9 +280,12 @@ class SearchFeatures(nn.Module):
             n = x.shape[0]
             chans.append(x.reshape(n, -1, s.ny, s.nx))
         x = torch.cat(chans, dim=1) if len(chans) > 1 else chans[0]
+        # Probabilities below TINY are zero here: the belief holds float32 denormals (far
+        # tails of the prior), and arithmetic on denormals is ~40x slower on a CPU.
+        x = torch.where(x > TINY, x, 0.0)
         c = float(s.nx * s.ny)
         if s.transform == "log1p":
-            return torch.log1p(x.clamp_min(0.0) * c)
+            return torch.log1p(x * c)
         if s.transform == "cells":
             return x * c
         return x
@@ -281,15 +294,13 @@ class SearchFeatures(nn.Module):
         s = self.settings
         x = self.maps(obs)
         n = x.shape[0]
-        x = torch.cat([x, self.ones.expand(n, 1, s.ny, s.nx)], dim=1)  # + on-grid channel
         position = obs["position"]
         ix, iy = own_cell(position, s.nx, s.ny)
         h = s.crop // 2
-        parts = [self.local(_window(x, ix, iy, h, h))]
-        if s.coarse:
-            g = _window(x, ix, iy, s.nx - 1, s.ny - 1) if s.coarse_frame == "agent" else x
-            area = g.shape[-1] * g.shape[-2] / float(s.coarse * s.coarse)
-            parts.append(F.adaptive_avg_pool2d(g, s.coarse).flatten(1) * area)
+        local, valid = _window(x, ix, iy, h, h)
+        parts = [self.local(torch.cat([local, valid], dim=1))]
+        if s.coarse_pool:
+            parts.append(self.coarse_view(x, ix, iy).flatten(1))
         if position.dim() == 3:
             own = position[:, 0]
             parts += [own, (position[:, 1:] - own[:, None]).flatten(1)]
@@ -299,6 +310,25 @@ class SearchFeatures(nn.Module):
             parts.append(obs[key].reshape(n, -1))
         return self.head(torch.cat(parts, dim=1))
 
+    def coarse_view(self, x: torch.Tensor, ix: torch.Tensor, iy: torch.Tensor) -> torch.Tensor:
+        """(N, M + 1, cy', cx') pooled maps (sums over the pooled cells) and the fraction of
+        each pooled cell on the grid; ``"agent"`` frame: re-centred on the observer's pooled
+        cell in a (2 cy - 1, 2 cx - 1) window, zero outside."""
+        s = self.settings
+        k = s.coarse_pool
+        n = x.shape[0]
+        py, px = -s.ny % k, -s.nx % k
+        ones = self.ones.expand(n, 1, s.ny, s.nx)
+        g = torch.cat([x, ones], dim=1)
+        if py or px:
+            g = F.pad(g, (0, px, 0, py))
+        g = F.avg_pool2d(g, k)
+        g = torch.cat([g[:, :-1] * float(k * k), g[:, -1:]], dim=1)
+        if s.coarse_frame == "grid":
+            return g
+        cy, cx = g.shape[-2:]
+        w, _ = _window(g, ix // k, iy // k, cx - 1, cy - 1)
+        return w
 
 def _mlp(n_in: int, widths: tuple[int, ...], activation: str) -> nn.Sequential:
     layers: list[nn.Module] = []

@@ -48,8 +48,9 @@ def single_run(local_ray, tmp_path_factory):
 
     run_dir = tmp_path_factory.mktemp("rllib-single")
     rc = main(["train", "--backend", "rllib", "--iterations", "1", "--env-runners", "1",
-               "--envs-per-runner", "4", "--train-batch-size", "128", "--minibatch-size",
-               "64", "--epochs", "1", "--run-dir", str(run_dir), "--num-cpus", "2"])
+               "--envs-per-runner", "4", "--train-batch-size", "128", "--batch-size",
+               "64", "--n-epochs", "1", "--out", str(run_dir), "--num-cpus", "2",
+               "--net", "crop=9", "--set", "horizon_steps=20"])
     assert rc == 0
     return run_dir
 
@@ -123,6 +124,7 @@ def test_one_iteration_single_env_writes_a_checkpoint(single_run):
     assert (ckpt / "learner_group" / "learner" / "rl_module" / "default_policy").is_dir()
     args = json.loads((single_run / "args.json").read_text())
     assert args["sonars"] == 1 and args["iterations"] == 1
+    assert args["network"] == {"crop": 9} and args["overrides"] == {"horizon_steps": 20}
 
 
 @needs_ray
@@ -130,13 +132,15 @@ def test_single_env_checkpoint_scored_by_the_harness(single_run):
     from train.evaluate import evaluate
 
     name = f"rllib:{single_run / 'checkpoint'}"
-    result = evaluate("benchmark", ["greedy", name], episodes=3, seed=0)
+    result = evaluate("benchmark", ["greedy", name], episodes=3, seed=0,
+                      overrides={"horizon_steps": 20})
     entry = result.summary[name]
     assert entry["episodes"] == 3
     assert 0.0 <= entry["success_rate"] <= 1.0
     assert len(entry["paired_success_diff_vs_greedy"]) == 3
     # greedy (deterministic) actions: the same episodes score the same
-    again = evaluate("benchmark", ["greedy", name], episodes=3, seed=0)
+    again = evaluate("benchmark", ["greedy", name], episodes=3, seed=0,
+                     overrides={"horizon_steps": 20})
     np.testing.assert_array_equal(again.records[name].ret, result.records[name].ret)
 
 

@@ -17,7 +17,7 @@ Environments (registered with ``ray.tune.register_env`` in every process that bu
 The network is :class:`agents.rllib_module.SearchPPOModule`, the SB3 backend's network
 (:mod:`agents.networks`) as an RLlib ``RLModule``, on the ``Dict`` observation as it is.
 
-Checkpoints (``Algorithm.save_to_path``) go to ``<run_dir>/checkpoint`` every
+Checkpoints (``Algorithm.save_to_path``) go to ``<run_dir>/checkpoint`` (``--out``) every
 ``checkpoint_every`` iterations and at the end; ``<run_dir>/args.json`` records the
 settings. ``resume=True`` restores the checkpoint (weights, optimiser, connector state,
 iteration count and metrics) and trains on to the same ``iterations``/``timesteps`` target:
@@ -86,8 +86,8 @@ class Args:
     iterations: int = 100
     """Stop after this many PPO iterations (counted across resumes)."""
     timesteps: int | None = None
-    """Also stop once this many env steps have been sampled (RLlib's
-    ``num_env_steps_sampled_lifetime``; in the team env one step of the whole team)."""
+    """Also stop once this many agent steps have been sampled (K sonars: K agent steps per
+    team step, as the SB3 backend counts)."""
     env_runners: int = 1
     """Remote env runner processes (0: sample in the driver process)."""
     envs_per_runner: int = 16
@@ -119,7 +119,7 @@ class Args:
     checkpoint_every: int = 10
     """Write a checkpoint every this many iterations (and always at the end)."""
     resume: bool = False
-    """Restore ``<run_dir>/checkpoint`` and train on to the same target."""
+    """Restore ``<run_dir>/checkpoint`` (``--out``) and train on to the same target."""
     address: str | None = None
     """Ray cluster address (``"auto"``: the cluster this node joined with ``ray start``);
     ``None`` starts a local Ray."""
@@ -347,7 +347,7 @@ def train(args: Args) -> dict[str, Any]:
                       f"return {row['episode_return_mean']:+.3f}  "
                       f"len {row['episode_len_mean']:.1f}  {row['seconds']:.1f} s",
                       flush=True)
-            done = args.timesteps is not None and env_steps >= args.timesteps
+            done = args.timesteps is not None and env_steps * args.sonars >= args.timesteps
             if algo.iteration % args.checkpoint_every == 0 or done \
                     or algo.iteration >= args.iterations:
                 algo.save_to_path(ckpt.resolve())
@@ -375,14 +375,14 @@ def train(args: Args) -> dict[str, Any]:
 # command line: subsearch train --backend rllib
 # ---------------------------------------------------------------------------------------
 EPILOG = """
-RLlib backend: checkpoints in RUN_DIR/checkpoint (every --checkpoint-every iterations and at
+RLlib backend: checkpoints in OUT/checkpoint (every --checkpoint-iterations iterations and at
 the end); rerun the same command with --resume to continue. Score a checkpoint with
-  subsearch evaluate --policies greedy,rllib:RUN_DIR/checkpoint --episodes 200
+  subsearch evaluate --policies greedy,rllib:OUT/checkpoint --episodes 200
 
 examples:
   subsearch train --backend rllib --iterations 50 --env-runners 2 --envs-per-runner 16
-  subsearch train --backend rllib --sonars 2 --run-dir runs/team2 --iterations 50
-  subsearch train --backend rllib --run-dir runs/team2 --sonars 2 --iterations 80 --resume
+  subsearch train --backend rllib --sonars 2 --out runs/team2 --iterations 50
+  subsearch train --backend rllib --out runs/team2 --sonars 2 --iterations 80 --resume
   ray start --head  (then on the other nodes: ray start --address=HEAD_IP:6379)
   subsearch train --backend rllib --address auto --env-runners 32 --envs-per-runner 16
 """
@@ -390,80 +390,94 @@ examples:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``subsearch train --backend rllib`` (the ``--backend`` flag itself is
-    declared by the ``train`` subcommand)."""
-    from train.cli import _int, _positive_int, parse_override
+    declared by the ``train`` subcommand). Options of the same name and meaning as the SB3
+    backend's (``--out``, ``--scenario``, ``--set``, ``--sonars``, ``--reward-mode``,
+    ``--seed``, ``--total-timesteps``, ``--batch-size``, ``--n-epochs``,
+    ``--learning-rate``, ``--gamma``, ``--ent-coef``, ``--net``, ``--resume``) are shared:
+    one already declared on the parser is not declared again."""
+    from train.cli import _int, _positive_int
 
     d = Args()
     group = p.add_argument_group("RLlib backend (--backend rllib)")
 
     class _Group:
-        """Adds an option unless the parser already has it (the other backend's options of
-        the same name and meaning, e.g. --scenario or --seed, are shared, not repeated)."""
-
         def add_argument(self, *flags: str, **kw: Any) -> None:
             if any(f in p._option_string_actions for f in flags):
                 return
             group.add_argument(*flags, **kw)
 
     g = _Group()
+    g.add_argument("--out", type=Path, default=d.run_dir, metavar="DIR",
+                   help="run directory: checkpoint/ and args.json (default: %(default)s)")
     g.add_argument("--scenario", default=d.scenario, metavar="NAME|FILE.toml",
                    help="preset name or scenario TOML file (default: %(default)s)")
     g.add_argument("--sonars", type=_positive_int, default=d.sonars, metavar="K",
                    help="K >= 2 trains the multi-sonar env, one shared policy (default: 1)")
     g.add_argument("--action-mode", choices=("move", "cell"), default=d.action_mode)
-    g.add_argument("--reward-mode", choices=("expected", "sparse"), default=d.reward_mode,
-                   help="training reward (default: %(default)s)")
-    g.add_argument("--set", dest="overrides", action="append", type=parse_override,
-                   default=[], metavar="KEY=VALUE",
+    g.add_argument("--reward-mode", default=d.reward_mode,
+                   help="training reward, 'expected' or 'sparse' (default: %(default)s)")
+    g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario field (TOML value); repeatable")
-    g.add_argument("--net", dest="network", action="append", type=parse_override,
-                   default=[], metavar="KEY=VALUE",
+    g.add_argument("--net", action="append", default=[], metavar="KEY=VALUE",
                    help="network setting (agents.networks.NetworkSettings), e.g. crop=11")
-    g.add_argument("--iterations", type=_positive_int, default=d.iterations, metavar="N",
-                   help="PPO iterations, counted across resumes (default: %(default)s)")
-    g.add_argument("--timesteps", type=_positive_int, metavar="T",
-                   help="also stop after T sampled env steps")
-    g.add_argument("--env-runners", type=_int, default=d.env_runners, metavar="R",
-                   help="env runner processes; 0 samples in the driver (default: %(default)s)")
-    g.add_argument("--envs-per-runner", type=_positive_int, default=d.envs_per_runner,
-                   metavar="E", help="environments per runner (default: %(default)s)")
-    g.add_argument("--train-batch-size", type=_positive_int, default=d.train_batch_size,
-                   metavar="N", help="env steps per iteration (default: %(default)s)")
-    g.add_argument("--minibatch-size", type=_positive_int, default=d.minibatch_size,
+    g.add_argument("--seed", type=_int, default=d.seed, help="seed (default: %(default)s)")
+    g.add_argument("--total-timesteps", type=_positive_int, metavar="T",
+                   help="also stop after T sampled agent steps (K sonars: K per team step)")
+    g.add_argument("--batch-size", type=_positive_int, default=d.minibatch_size,
                    metavar="N", help="SGD minibatch (default: %(default)s)")
-    g.add_argument("--epochs", type=_positive_int, default=d.epochs, metavar="N",
+    g.add_argument("--n-epochs", type=_positive_int, default=d.epochs, metavar="N",
                    help="SGD epochs per iteration (default: %(default)s)")
-    g.add_argument("--lr", type=float, default=d.lr, help="learning rate (default: %(default)g)")
+    g.add_argument("--learning-rate", type=float, default=d.lr,
+                   help="learning rate (default: %(default)g)")
     g.add_argument("--gamma", type=float, default=d.gamma,
                    help="discount (default: %(default)g)")
-    g.add_argument("--entropy-coeff", type=float, default=d.entropy_coeff,
+    g.add_argument("--ent-coef", type=float, default=d.entropy_coeff,
                    help="entropy bonus (default: %(default)g)")
-    g.add_argument("--seed", type=_int, default=d.seed, help="seed (default: %(default)s)")
-    g.add_argument("--run-dir", type=Path, default=d.run_dir, metavar="DIR",
-                   help="checkpoint and args.json go here (default: %(default)s)")
-    g.add_argument("--checkpoint-every", type=_positive_int, default=d.checkpoint_every,
-                   metavar="N", help="iterations between checkpoints (default: %(default)s)")
     g.add_argument("--resume", action="store_true",
-                   help="restore RUN_DIR/checkpoint and train on to the same target")
-    g.add_argument("--address", metavar="ADDR",
-                   help="join a Ray cluster ('auto' after `ray start`); default: local Ray")
-    g.add_argument("--num-cpus", type=_positive_int, metavar="N",
-                   help="CPUs of the local Ray (default: all)")
-    g.add_argument("--runner-threads", type=_int, default=d.runner_threads, metavar="N",
-                   help="NUMBA_NUM_THREADS of each env runner; 0 = numba's default "
+                   help="restore OUT/checkpoint and train on to the same target")
+    g.add_argument("--iterations", type=_positive_int, default=d.iterations, metavar="N",
+                   help="RLlib: PPO iterations, counted across resumes (default: %(default)s)")
+    g.add_argument("--env-runners", type=_int, default=d.env_runners, metavar="R",
+                   help="RLlib: env runner processes; 0 samples in the driver "
                    "(default: %(default)s)")
+    g.add_argument("--envs-per-runner", type=_positive_int, default=d.envs_per_runner,
+                   metavar="E", help="RLlib: environments per runner (default: %(default)s)")
+    g.add_argument("--train-batch-size", type=_positive_int, default=d.train_batch_size,
+                   metavar="N", help="RLlib: env steps per iteration (default: %(default)s)")
+    g.add_argument("--checkpoint-iterations", type=_positive_int, default=d.checkpoint_every,
+                   metavar="N", help="RLlib: iterations between checkpoints "
+                   "(default: %(default)s)")
+    g.add_argument("--address", metavar="ADDR",
+                   help="RLlib: join a Ray cluster ('auto' after `ray start`); default: a "
+                   "local Ray")
+    g.add_argument("--num-cpus", type=_positive_int, metavar="N",
+                   help="RLlib: CPUs of the local Ray (default: all, at least runners + 1)")
+    g.add_argument("--runner-threads", type=_int, default=d.runner_threads, metavar="N",
+                   help="RLlib: NUMBA_NUM_THREADS of each env runner; 0 = numba's default "
+                   "(default: %(default)s)")
+
+
+def _pairs(items: Any) -> dict[str, Any]:
+    """``KEY=VALUE`` strings (or already parsed pairs) as a dict (TOML values)."""
+    from train.cli import parse_override
+
+    out = {}
+    for item in items or []:
+        key, value = parse_override(item) if isinstance(item, str) else item
+        out[key] = value
+    return out
 
 
 def args_from_namespace(ns: argparse.Namespace) -> Args:
     """:class:`Args` from the options of :func:`add_arguments`."""
     return Args(
         scenario=ns.scenario, sonars=ns.sonars, action_mode=ns.action_mode,
-        reward_mode=ns.reward_mode, overrides=dict(ns.overrides), network=dict(ns.network),
-        iterations=ns.iterations, timesteps=ns.timesteps, env_runners=ns.env_runners,
+        reward_mode=ns.reward_mode, overrides=_pairs(ns.set), network=_pairs(ns.net),
+        iterations=ns.iterations, timesteps=ns.total_timesteps, env_runners=ns.env_runners,
         envs_per_runner=ns.envs_per_runner, train_batch_size=ns.train_batch_size,
-        minibatch_size=ns.minibatch_size, epochs=ns.epochs, lr=ns.lr, gamma=ns.gamma,
-        entropy_coeff=ns.entropy_coeff, seed=ns.seed, run_dir=ns.run_dir,
-        checkpoint_every=ns.checkpoint_every, resume=ns.resume, address=ns.address,
+        minibatch_size=ns.batch_size, epochs=ns.n_epochs, lr=ns.learning_rate,
+        gamma=ns.gamma, entropy_coeff=ns.ent_coef, seed=ns.seed, run_dir=ns.out,
+        checkpoint_every=ns.checkpoint_iterations, resume=ns.resume, address=ns.address,
         num_cpus=ns.num_cpus, runner_threads=ns.runner_threads,
     )
 
