@@ -521,18 +521,33 @@ def train(a: Args, extra_callbacks: list | None = None) -> TrainResult:
 # ---------------------------------------------------------------------------------------
 # the subcommand
 # ---------------------------------------------------------------------------------------
+TRAIN_BACKENDS = ("sb3", "rllib")
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """Options of ``subsearch train``: the fields of :class:`Args`."""
+    """Options of ``subsearch train``: ``--backend``, the fields of :class:`Args` (the SB3
+    backend), then the RLlib backend's own options (:func:`train.rllib_ppo.add_arguments`:
+    the options of the same name and meaning are shared)."""
+    p.add_argument("--backend", choices=TRAIN_BACKENDS, default="sb3",
+                   help="training engine: 'sb3' (Stable-Baselines3 on the native vector env) "
+                   "or 'rllib' (Ray RLlib, one machine or a cluster) (default: %(default)s)")
     add_dataclass_arguments(p, Args, types={
         "total_timesteps": positive_int, "num_envs": positive_int, "n_steps": positive_int,
         "batch_size": positive_int, "n_epochs": positive_int, "sonars": positive_int,
         "checkpoint_every": positive_int, "eval_episodes": positive_int,
         "learning_rate": positive_float,
     })
+    from train.rllib_ppo import add_arguments as add_rllib_arguments
+
+    add_rllib_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
-    """``subsearch train``."""
+    """``subsearch train`` (``--backend rllib``: :func:`train.rllib_ppo.run`)."""
+    if getattr(args, "backend", "sb3") == "rllib":
+        from train.rllib_ppo import run as run_rllib
+
+        return run_rllib(args)
     train(dataclass_from_namespace(Args, args))
     return 0
 
@@ -558,6 +573,7 @@ TRAIN = Subcommand(
           subsearch train --out runs/k4 --sonars 4 --num-envs 16 --net crop=13
           subsearch train --out runs/plain --algo ppo --net coarse_frame=grid
           subsearch evaluate --policies greedy,ppo --ppo-path runs/k1/policy.pt
+          subsearch train --backend rllib --iterations 50 --env-runners 2 --out runs/rllib
         """
     ),
     add_arguments=add_arguments,
