@@ -18,12 +18,14 @@ from .spaces import (
     observation_space,
 )
 
+#: Env keyword arguments that are options of the core, not scenario fields.
+CORE_OPTIONS = ("action_mode", "reward_mode", "travel_cost", "equipment", "n_targets",
+                "forecast_steps")
+
 
 def build_core(scenario, n_envs: int, n_sonars: int, kwargs: dict[str, Any]) -> SearchCore:
     """Split env keyword arguments into core options and scenario overrides."""
-    core_keys = ("action_mode", "reward_mode", "travel_cost", "equipment", "n_targets",
-                 "forecast_steps")
-    core_kw = {k: kwargs.pop(k) for k in core_keys if k in kwargs}
+    core_kw = {k: kwargs.pop(k) for k in CORE_OPTIONS if k in kwargs}
     scn = load_scenario(scenario, **kwargs)
     return SearchCore(scn, n_envs=n_envs, n_sonars=n_sonars, **core_kw)
 

@@ -700,7 +700,6 @@ class Calibration:
         return written
 
 
-_ENV_OPTIONS = ("action_mode", "reward_mode", "travel_cost", "equipment", "n_targets")
 
 
 def calibrate(
@@ -719,13 +718,14 @@ def calibrate(
 ) -> Calibration:
     """:func:`collect_looks` and :func:`calibration_report` as a :class:`Calibration`."""
     from agents import POLICIES
+    from subsearch_env.gym_env import CORE_OPTIONS
     from subsearch_env.scenario import Scenario, load_scenario
 
     if policy not in POLICIES:
         raise ValueError(f"policy={policy!r} is not one of {sorted(POLICIES)}")
     if binning not in BINNINGS:
         raise ValueError(f"binning={binning!r} is not one of {list(BINNINGS)}")
-    fields = {k: v for k, v in (overrides or {}).items() if k not in _ENV_OPTIONS}
+    fields = {k: v for k, v in (overrides or {}).items() if k not in CORE_OPTIONS}
     scn = load_scenario(scenario, **fields)
     from tqdm.auto import tqdm
 
@@ -736,7 +736,7 @@ def calibrate(
                               on_episode=bar.update)
     from subsearch_env.core import SearchCore
 
-    env_opts = {k: v for k, v in (overrides or {}).items() if k in _ENV_OPTIONS}
+    env_opts = {k: v for k, v in (overrides or {}).items() if k in CORE_OPTIONS}
     core = SearchCore(scn, n_sonars=int(sonars), **env_opts)
     return Calibration(
         scenario=scenario.name if isinstance(scenario, Scenario) else str(scenario),

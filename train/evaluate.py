@@ -85,7 +85,6 @@ REFERENCE = "greedy"
 #: Names shown in tables and plots: the oracle uses hidden information (the target's path).
 LABELS = {"oracle": "oracle (perfect information, bound)"}
 N_RESAMPLES = 4000
-_ENV_OPTIONS = ("action_mode", "reward_mode", "travel_cost", "equipment", "n_targets")
 _FLOAT_DIGITS = 10
 
 
@@ -519,6 +518,7 @@ def evaluate(
     episodes and summarise (module docstring). ``policy_kwargs``: constructor arguments by
     policy name (e.g. ``{"greedy-discounted": {"discount": 0.9}}``)."""
     from agents import POLICIES, is_policy_name
+    from subsearch_env.gym_env import CORE_OPTIONS
     from subsearch_env.scenario import Scenario, load_scenario
 
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
@@ -533,7 +533,7 @@ def evaluate(
     if REFERENCE not in names:
         names.insert(0, REFERENCE)
     policy_kwargs = policy_kwargs or {}
-    scenario_fields = {k: v for k, v in (overrides or {}).items() if k not in _ENV_OPTIONS}
+    scenario_fields = {k: v for k, v in (overrides or {}).items() if k not in CORE_OPTIONS}
     scn = load_scenario(scenario, **scenario_fields)
     label = scenario.name if isinstance(scenario, Scenario) else str(scenario)
     seeds = episode_seeds(seed, int(episodes))
