@@ -9,22 +9,33 @@ names:
 - :class:`Scenario`, :func:`load_scenario`, :func:`list_scenarios`: model parameters.
 - :class:`SubSearchEnv`: the Gymnasium single-sonar environment.
 - :class:`SubSearchVectorEnv`: its native batched vector environment.
+- :func:`simulate`, :class:`Trajectories`: the Monte Carlo drift in one call
+  (:mod:`subsearch_env.drift`).
 - :func:`parallel_env`, :func:`env`: the PettingZoo multi-sonar environment (parallel and
   AEC), :class:`~subsearch_env.multi.MultiSonarEnv`. (The Gymnasium environment's module
   is ``subsearch_env.gym_env``, so that ``subsearch_env.env`` is the AEC factory alone.)
 - ``subsearch_env.sb3.SB3VecEnv``: a Stable-Baselines3 ``VecEnv`` (imports torch; not loaded
   here); ``subsearch_env.sb3_multi.ParameterSharingVecEnv``: the K sonars as SB3 sub-envs
   (one shared policy; also not loaded here).
+
+Threads: importing the package makes numba prefer its TBB threading layer (then
+``workqueue``) unless the user chose one, and ``SUBSEARCH_THREADS`` caps the kernels'
+threads; see :mod:`subsearch_env.threads`.
 """
 
-import pettingzoo
-from gymnasium.envs.registration import register, registry
+from . import threads as _threads
 
-from .gym_env import SubSearchEnv
-from .multi import ENV_ID as MULTI_ENV_ID
-from .multi import env, parallel_env
-from .scenario import Scenario, list_scenarios, load_scenario
-from .vector import SubSearchVectorEnv
+_threads.configure()  # before any parallel kernel runs: numba's threading layer (threads.py)
+
+import pettingzoo  # noqa: E402
+from gymnasium.envs.registration import register, registry  # noqa: E402
+
+from .drift import Trajectories, simulate  # noqa: E402
+from .gym_env import SubSearchEnv  # noqa: E402
+from .multi import ENV_ID as MULTI_ENV_ID  # noqa: E402
+from .multi import env, parallel_env  # noqa: E402
+from .scenario import Scenario, list_scenarios, load_scenario  # noqa: E402
+from .vector import SubSearchVectorEnv  # noqa: E402
 
 __version__ = "0.1.0"
 
@@ -32,10 +43,12 @@ __all__ = [
     "Scenario",
     "SubSearchEnv",
     "SubSearchVectorEnv",
+    "Trajectories",
     "env",
     "list_scenarios",
     "load_scenario",
     "parallel_env",
+    "simulate",
 ]
 
 ENV_ID = "subsearch/SubSearch-v0"

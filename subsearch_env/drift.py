@@ -55,10 +55,10 @@ import operator
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 from numba import njit, prange
 
+from . import threads as _threads
 from .ocean import Current, DensityProfile, Seabed, density_profile
 from .oceandata import current_from_scenario
 from .scenario import EpisodeValues, Scenario, load_scenario
@@ -274,6 +274,10 @@ class DriftModel:
         :class:`~subsearch_env.ocean.BathymetrySeabed`; default
         :meth:`Seabed.from_scenario <subsearch_env.ocean.Seabed.from_scenario>`: the
         scenario's ``bathymetry_file`` if given, else flat at ``scenario.seabed_depth_m``.
+    threads:
+        Most threads the integrator uses (an attribute, ``model.threads``, settable);
+        ``None``: every thread numba has, capped by ``SUBSEARCH_THREADS``
+        (:mod:`subsearch_env.threads`). Results do not depend on it.
     """
 
     def __init__(
@@ -281,7 +285,9 @@ class DriftModel:
         scenario: Scenario | str,
         current: Current | None = None,
         seabed: Seabed | None = None,
+        threads: int | None = None,
     ) -> None:
+        self.threads = _threads.check_threads(threads)
         scenario = load_scenario(scenario) if not isinstance(scenario, Scenario) else scenario
         if current is not None and not isinstance(current, Current):
             raise ValueError(
@@ -516,13 +522,9 @@ class DriftModel:
         kernel_floor = -self.seabed.depth_m if flat else -math.inf
 
         # One parallel task's worth of particles runs on the calling thread alone: waking a
-        # second thread costs more than it saves, and on a busy machine (another process
-        # on the other core) the wait for it can take milliseconds. Results do not depend
-        # on the thread count.
-        threads = numba.get_num_threads()
-        if n <= _BLOCK * _CHUNK and threads > 1:
-            numba.set_num_threads(1)
-        try:
+        # second thread costs more than it saves. Otherwise the model's ``threads`` (default:
+        # :func:`subsearch_env.threads.default_threads`). Results do not depend on it.
+        with _threads.limit(1 if n <= _BLOCK * _CHUNK else self.threads):
             for dt in dts:
                 if n_active == 0:  # everything rests on the seabed
                     st.time_s += dt
@@ -553,9 +555,6 @@ class DriftModel:
                         pos[gb, 2] = floor_z[gb]
                         landed += int(np.count_nonzero(gb))
                 n_active = moving - landed
-        finally:
-            if numba.get_num_threads() != threads:
-                numba.set_num_threads(threads)
 
 
 # ---------------------------------------------------------------------------------------
@@ -579,6 +578,7 @@ def simulate(
     seed: int = 0,
     output_times_s: Sequence[float] | np.ndarray | None = None,
     progress: bool = False,
+    threads: int | None = None,
 ) -> Trajectories:
     """Monte Carlo drift of ``n_particles`` vehicles from the scenario's last known position.
 
@@ -601,6 +601,10 @@ def simulate(
         at each output time (each interval is covered exactly).
     progress:
         Show a tqdm bar over simulated time.
+    threads:
+        Most threads the integrator uses; ``None``: every thread numba has, capped by the
+        environment variable ``SUBSEARCH_THREADS`` (:mod:`subsearch_env.threads`). The
+        trajectories do not depend on it.
     """
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
@@ -608,6 +612,7 @@ def simulate(
         raise ValueError(f"seed={seed!r}: expected an integer >= 0")
     if not isinstance(progress, (bool, np.bool_)):
         raise ValueError(f"progress={progress!r}: expected true or false")
+    threads = _threads.check_threads(threads)
     n = scenario.n_particles if n_particles is None else n_particles
     _check_int("n_particles", n, 1, 10_000_000)
     if output_times_s is not None:
@@ -631,7 +636,7 @@ def simulate(
 
     rng = np.random.default_rng(int(seed))
     episode = scenario.sample_episode(rng)
-    model = DriftModel(episode)
+    model = DriftModel(episode, threads=threads)
     state = model.initial_state(n, rng)
     T = times.size
     pos = np.empty((T, n, 3))
