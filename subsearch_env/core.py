@@ -32,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import kernels
+from . import threads as _threads
 from .belief import ParticleBelief, _inverse_counts, _pmf_row, _pmf_rows, poisson_lambda
 from .drift import DriftModel
 from .economics import normalised_costs
@@ -70,6 +71,7 @@ class SearchCore:
         action_mode: ``"move"`` (9 moves) or ``"cell"`` (any cell).
         reward_mode: ``"sparse"`` (the detection event) or ``"expected"`` (its probability).
         travel_cost: in ``cell`` mode, charge the transit time at platform speed.
+        threads: most threads the kernels use (None: :mod:`subsearch_env.threads`'s default).
     """
 
     def __init__(
@@ -83,6 +85,7 @@ class SearchCore:
         action_mode: str = "move",
         reward_mode: str = "sparse",
         travel_cost: bool = True,
+        threads: int | None = None,
     ) -> None:
         _choice("action_mode", action_mode, ACTION_MODES)
         _choice("reward_mode", reward_mode, REWARD_MODES)
@@ -104,7 +107,8 @@ class SearchCore:
         self._setup_platforms(equipment)
         self._setup_moves()
 
-        self.drift = DriftModel(s)
+        self.threads = _threads.check_threads(threads)
+        self.drift = DriftModel(s, threads=self.threads)
         self.bank = EpisodeBank(s, self.drift, T, n_sonars=K, n_streams=B)
         self.episodes: list[Episode | None] = [None] * B
         self.particle = s.belief_mode == "particle"
@@ -132,7 +136,7 @@ class SearchCore:
         self._rows = np.arange(B)
         self._expected = reward_mode == "expected"
         # Batches share the belief work among the cores; a single env is faster on one.
-        self._threaded = B * T >= THREADED_BELIEFS
+        self._threaded = B * T >= THREADED_BELIEFS and _threads.resolve(self.threads) > 1
         self.elapsed = np.zeros((B, 1), dtype=np.float32)  # observed fraction of the window
         self.n_found = np.zeros(B, dtype=np.int64)
         self._no_look = np.zeros((B, K), dtype=np.int64)  # a reset's belief: no look yet
@@ -205,6 +209,7 @@ class SearchCore:
         """Restart the episode stream of environment ``env``."""
         self.bank.seed(env, entropy)
 
+    @_threads.honour
     def reset(self, envs) -> None:
         """Start the next episode of each environment in ``envs``."""
         s = self.scenario
@@ -354,6 +359,7 @@ class SearchCore:
         """(B, 9) int8: 1 for the moves of sonar ``k`` that stay on the grid."""
         return self.move_masks[self.sonar_cell[:, k]]
 
+    @_threads.honour
     def step(self, actions: np.ndarray):
         """Advance every environment by one search interval.
 

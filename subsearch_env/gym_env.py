@@ -21,7 +21,8 @@ from .spaces import (
 
 def build_core(scenario, n_envs: int, n_sonars: int, kwargs: dict[str, Any]) -> SearchCore:
     """Split env keyword arguments into core options and scenario overrides."""
-    core_keys = ("action_mode", "reward_mode", "travel_cost", "equipment", "n_targets")
+    core_keys = ("action_mode", "reward_mode", "travel_cost", "equipment", "n_targets",
+                 "threads")
     core_kw = {k: kwargs.pop(k) for k in core_keys if k in kwargs}
     scn = load_scenario(scenario, **kwargs)
     return SearchCore(scn, n_envs=n_envs, n_sonars=n_sonars, **core_kw)
@@ -150,6 +151,7 @@ class SubSearchEnv(gym.Env):
     | `travel_cost`  | `True`        | charge transit time in `cell` mode                   |
     | `equipment`    | scenario's    | catalog key of the sonar's platform (list of one)    |
     | `render_mode`  | `None`        | `"rgb_array"` or `"human"`                           |
+    | `threads`      | `None`        | most threads of the kernels (`SUBSEARCH_THREADS`)    |
     | `**overrides`  |               | any `Scenario` field, e.g. `belief_mode="particle"`  |
 
     ```python

@@ -241,6 +241,7 @@ class MultiSonarEnv(ParallelEnv):
     | `target_channels` | `False`       | add the per-target `target_belief` observation        |
     | `max_cycles`      | `None`        | truncate after this many steps (None: the horizon)    |
     | `render_mode`     | `None`        | `"rgb_array"` or `"human"`                            |
+    | `threads`         | `None`        | most threads of the kernels (`SUBSEARCH_THREADS`)     |
     | `**overrides`     |               | any `Scenario` field, e.g. `belief_mode="particle"`   |
 
     ## Version History

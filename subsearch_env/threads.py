@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import os
 import sys
 from collections.abc import Iterator
@@ -139,6 +140,20 @@ def limit(threads: int | None) -> Iterator[int]:
     finally:
         if numba.get_num_threads() != before:
             numba.set_num_threads(before)
+
+
+def honour(method):
+    """Decorator of a method of an object with a ``threads`` attribute: its kernels run
+    under :func:`limit` when ``threads`` is set (nothing is changed when it is None)."""
+
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        if self.threads is None:
+            return method(self, *args, **kwargs)
+        with limit(self.threads):
+            return method(self, *args, **kwargs)
+
+    return wrapper
 
 
 def info() -> dict:
