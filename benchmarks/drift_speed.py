@@ -1,14 +1,17 @@
 """Speed of the drift kernel: particle-steps per second, and the ratio to a plain kernel.
 
     python benchmarks/drift_speed.py [--particles 10000] [--hours 8] [--dt 60] [--repeats 3]
+                                     [--busy N]
 
 Times :meth:`subsearch_env.drift.DriftModel.advance` on 10,000 particles for 8 simulated
 hours at dt = 60 s (480 sub-steps), and, in the same run, a straightforward numpy kernel
 written below: the same equations, the same implicit step and the same random draws, but
 written plainly on (n, 3) arrays with fresh temporaries and ``np.interp`` for the density.
 It prints both rates, their ratio, and the largest position difference between the two
-(a check that they integrate the same physics). Cases: the paper's (constant perturbation,
-no diffusion) and one with every random process on (OU perturbation and diffusion).
+(a check that they integrate the same physics). Cases: pure diffusion (K = 10 m^2/s, no
+current, no perturbation: the case most users of drift models run), the paper's (constant
+perturbation, no diffusion) and one with every random process on (OU perturbation and
+diffusion).
 
 Then the cost of reading the current from a file: the ``ionian-sample`` preset (a Copernicus
 -style ``uo``/``vo`` file with time and depth axes, GEBCO-style bathymetry, T/S profile file)
@@ -32,6 +35,10 @@ and 64 episodes x 1,000 particles after their sinkers came to rest. Figures (sam
 before -> after the vectorised kernel): all moving 1.49 -> 0.48 ms per call, the mix
 (15,000 moving) 0.59 -> 0.11 ms; paper-neutral at dt = 60 s 53 -> 176 M particle-steps/s,
 with OU and diffusion 15 -> 21 (the normal draws dominate), paper-sinking 400 -> 1240.
+
+At the end, the kernel figures side by side under each condition of ``_load.py``: quiet
+machine with the default threads and with one thread (``threads=1``), and with ``--busy N``
+N spinning background processes (default threads, one thread), interleaved in each round.
 """
 
 from __future__ import annotations
@@ -41,6 +48,7 @@ import math
 import time
 
 import numpy as np
+from _load import header, measure, table
 
 from subsearch_env.drift import GRAVITY_MS2, NEWTON_ITERATIONS, DriftModel, DriftState
 from subsearch_env.scenario import load_scenario
@@ -129,9 +137,12 @@ def main() -> None:
     ap.add_argument("--hours", type=float, default=8.0)
     ap.add_argument("--dt", type=float, default=60.0)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--busy", type=int, default=0,
+                    help="also measure with N background processes spinning")
     args = ap.parse_args()
     n, duration = args.particles, args.hours * 3600.0
     cases = {
+        "pure diffusion (K = 10 m^2/s, no current, no perturbation)": diffusion_scenario(),
         "paper-neutral (constant perturbation, K = 0)": load_scenario("paper-neutral"),
         "paper-neutral + OU (tau 1 h) + K = 0.1 m^2/s": load_scenario(
             "paper-neutral", perturbation_correlation_s=3600.0, diffusivity_m2s=0.1
@@ -172,6 +183,49 @@ def main() -> None:
         )
     file_current_ratio(n, duration, args.dt, args.repeats, steps)
     env_step_cost(max(args.repeats, 3) * 20)
+    conditions_table(cases, n, duration, args.dt, args.repeats, args.busy, steps)
+
+
+def diffusion_scenario():
+    """Pure horizontal diffusion, K = 10 m^2/s: no mean current, no perturbation."""
+    return load_scenario(
+        "paper-neutral", diffusivity_m2s=10.0, perturbation_speed_ms=(0.0, 0.0),
+        mean_current_ms=(0.0, 0.0),
+    )
+
+
+def conditions_table(cases, n: int, duration: float, dt: float, repeats: int, busy: int,
+                     steps: int) -> None:
+    """The kernel's rates under every condition (quiet / busy, default / one thread)."""
+    sample = load_scenario("ionian-sample")
+    spread = np.random.default_rng(2).uniform(0.0, 3600.0, n)
+    runs = {label.split(" (")[0]: (scen, None) for label, scen in cases.items()}
+    runs["ionian-sample, current file"] = (sample, None)
+    runs["ionian-sample, current file, 4-D"] = (sample, spread)
+
+    def rate(scen, times):
+        start = DriftModel(scen).initial_state(n, np.random.default_rng(0))
+        if times is not None:
+            start.time_s[:] = times
+
+        models = {}
+
+        def run(th) -> float:
+            if th not in models:
+                models[th] = DriftModel(scen, threads=th)
+            model = models[th]
+            st = start.copy()
+            t = time.perf_counter()
+            model.advance(st, duration, np.random.default_rng(1), dt_s=dt)
+            return n * steps / (time.perf_counter() - t)
+
+        return run
+
+    fig, loads = measure({k: rate(*v) for k, v in runs.items()}, busy, repeats)
+    print(f"\nparticle-steps/s (M) under each condition, best of {repeats} interleaved rounds;")
+    print(header(busy, loads))
+    rows = [(k, {c: fig[c][k] / 1e6 for c in fig}, "M/s") for k in runs]
+    print(table(rows, busy))
 
 
 def file_current_ratio(n: int, duration: float, dt: float, repeats: int, steps: int) -> None:

@@ -8,8 +8,13 @@ environment issue asks for:
 * Particle belief (1,000 particles): the same two ratios.
 * Native vector env vs Gymnasium's SyncVectorEnv over 64 single envs.
 
-Usage: ``python benchmarks/env_speed.py [--steps N] [--envs 64] [--repeats 3]``. Not a
-test: nothing here asserts on time.
+Each figure under each condition (``_load.py``): quiet machine with the default threads and
+with one thread (``threads=1``), and with ``--busy N`` also with N spinning background
+processes (default threads, one thread), side by side; the ratios to CartPole are of the
+quiet default figures.
+
+Usage: ``python benchmarks/env_speed.py [--steps N] [--envs 64] [--repeats 3] [--busy N]``.
+Not a test: nothing here asserts on time.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import time
 
 import gymnasium as gym
 import numpy as np
+from _load import header, measure, table
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv, CartPoleVectorEnv
 
 from subsearch_env import SubSearchEnv, SubSearchVectorEnv
@@ -62,32 +68,36 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3,
                         help="rounds; each figure is its best round (rounds interleave the "
                              "references and the environments, so load hits both alike)")
+    parser.add_argument("--busy", type=int, default=0,
+                        help="also measure with N background processes spinning")
     args = parser.parse_args()
     n, steps = args.envs, args.steps
     vsteps = max(steps // 20, 200)
+    pk = {"belief_mode": "particle", "n_particles": 1000}
     cases = {
-        "cart": lambda: single_rate(CartPoleEnv(), steps),
-        "cart_vec": lambda: vector_rate(CartPoleVectorEnv(num_envs=n), n, vsteps * 4),
-        "poisson": lambda: single_rate(SubSearchEnv("benchmark"), steps),
-        "poisson_vec": lambda: vector_rate(SubSearchVectorEnv(n, "benchmark"), n, vsteps // 2),
-        "particle": lambda: single_rate(
-            SubSearchEnv("benchmark", belief_mode="particle", n_particles=1000), steps // 2
+        "cart": lambda th: single_rate(CartPoleEnv(), steps),
+        "cart_vec": lambda th: vector_rate(CartPoleVectorEnv(num_envs=n), n, vsteps * 4),
+        "poisson": lambda th: single_rate(SubSearchEnv("benchmark", threads=th), steps),
+        "poisson_vec": lambda th: vector_rate(
+            SubSearchVectorEnv(n, "benchmark", threads=th), n, vsteps // 2
         ),
-        "particle_vec": lambda: vector_rate(
-            SubSearchVectorEnv(n, "benchmark", belief_mode="particle", n_particles=1000),
-            n, vsteps // 2,
+        "particle": lambda th: single_rate(
+            SubSearchEnv("benchmark", threads=th, **pk), steps // 2
         ),
-        "sync": lambda: vector_rate(
-            gym.vector.SyncVectorEnv([lambda: SubSearchEnv("benchmark") for _ in range(n)]),
+        "particle_vec": lambda th: vector_rate(
+            SubSearchVectorEnv(n, "benchmark", threads=th, **pk), n, vsteps // 2
+        ),
+        "sync": lambda th: vector_rate(
+            gym.vector.SyncVectorEnv(
+                [lambda: SubSearchEnv("benchmark", threads=th) for _ in range(n)]
+            ),
             n, max(vsteps // 10, 50),
         ),
     }
-    best = dict.fromkeys(cases, 0.0)
-    for _ in range(args.repeats):
-        for name, run in cases.items():
-            best[name] = max(best[name], run())
+    fig, loads = measure(cases, args.busy, args.repeats)
+    best = fig["quiet"]
 
-    print(f"best of {args.repeats} rounds")
+    print(f"best of {args.repeats} rounds; {header(args.busy, loads)}")
     print(f"CartPole-v1 unwrapped:            {best['cart']:12,.0f} steps/s")
     print(f"CartPoleVectorEnv({n}):            {best['cart_vec']:12,.0f} env-steps/s")
     targets = {"poisson": (0.25, 0.3), "particle": (0.1, 0.05)}
@@ -100,7 +110,15 @@ def main() -> None:
     print(f"SyncVectorEnv({n}) of SubSearchEnv: {best['sync']:12,.0f} env-steps/s")
     print(f"native vector / SyncVectorEnv:    {best['poisson_vec'] / best['sync']:12.1f}x"
           " (target >= 10)")
-
+    print()
+    labels = {
+        "cart": "CartPole-v1", "cart_vec": f"CartPoleVectorEnv({n})",
+        "poisson": "Poisson single", "poisson_vec": f"Poisson vector({n})",
+        "particle": "particle single", "particle_vec": f"particle vector({n})",
+        "sync": f"SyncVectorEnv({n})",
+    }
+    rows = [(labels[k], {c: fig[c][k] for c in fig}, "/s") for k in cases]
+    print(table(rows, args.busy))
 
 if __name__ == "__main__":
     main()

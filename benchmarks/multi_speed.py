@@ -11,8 +11,13 @@ Prints, for random actions with resets included:
 * the AEC env (``subsearch_env.env``): agent-steps/s;
 * with ``--sb3``, the parameter-sharing SB3 ``VecEnv`` (16 teams of 4): agent-steps/s.
 
-Usage: ``python benchmarks/multi_speed.py [--steps N] [--sonars 4] [--repeats 3] [--sb3]``.
-Each figure is the best of ``--repeats`` runs. Not a test: nothing here asserts on time.
+At the end, the rates side by side under each condition of ``_load.py``: quiet machine
+with the default threads and with one thread (``threads=1``), and with ``--busy N`` N
+spinning background processes (default threads, one thread), interleaved in each round.
+
+Usage: ``python benchmarks/multi_speed.py [--steps N] [--sonars 4] [--repeats 3] [--sb3]
+[--busy N]``. Each figure is the best of ``--repeats`` runs. Not a test: nothing here
+asserts on time.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import argparse
 import time
 
 import numpy as np
+from _load import header, measure, table
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 
 from subsearch_env import env, parallel_env
@@ -44,10 +50,10 @@ def cartpole_rate(steps: int, seed: int = 0) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def parallel_rate(steps: int, n_sonars: int, n_targets: int, seed: int = 0):
+def parallel_rate(steps: int, n_sonars: int, n_targets: int, seed: int = 0, threads=None):
     """Team steps per second of the parallel env (resets included), and the shares of that
     time spent inside ``core.step`` and ``core.reset`` (timed around each call)."""
-    e = parallel_env(n_sonars=n_sonars, n_targets=n_targets)
+    e = parallel_env(n_sonars=n_sonars, n_targets=n_targets, threads=threads)
     rng = np.random.default_rng(seed)
     agents = e.possible_agents
     rows = rng.integers(9, size=(steps, n_sonars)).tolist()
@@ -79,9 +85,9 @@ def parallel_rate(steps: int, n_sonars: int, n_targets: int, seed: int = 0):
     return steps / total, spent["step"] / total, spent["reset"] / total
 
 
-def aec_rate(steps: int, n_sonars: int, seed: int = 0) -> float:
+def aec_rate(steps: int, n_sonars: int, seed: int = 0, threads=None) -> float:
     """Agent-steps per second of the AEC env."""
-    e = env(n_sonars=n_sonars)
+    e = env(n_sonars=n_sonars, threads=threads)
     actions = np.random.default_rng(seed).integers(9, size=steps).tolist()
     e.reset(seed=seed)
     start = time.perf_counter()
@@ -93,11 +99,11 @@ def aec_rate(steps: int, n_sonars: int, seed: int = 0) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def sb3_rate(steps: int, n_teams: int, n_sonars: int, seed: int = 0) -> float:
+def sb3_rate(steps: int, n_teams: int, n_sonars: int, seed: int = 0, threads=None) -> float:
     """Agent-steps per second of the parameter-sharing SB3 VecEnv."""
     from subsearch_env.sb3_multi import ParameterSharingVecEnv
 
-    venv = ParameterSharingVecEnv(n_teams=n_teams, n_sonars=n_sonars)
+    venv = ParameterSharingVecEnv(n_teams=n_teams, n_sonars=n_sonars, threads=threads)
     venv.seed(seed)
     venv.reset()
     actions = np.random.default_rng(seed).integers(9, size=(steps, venv.num_envs))
@@ -113,6 +119,8 @@ def main() -> None:
     parser.add_argument("--sonars", type=int, default=4, help="K")
     parser.add_argument("--repeats", type=int, default=3, help="runs per figure (best kept)")
     parser.add_argument("--sb3", action="store_true", help="also time the SB3 adapter")
+    parser.add_argument("--busy", type=int, default=0,
+                        help="also measure with N background processes spinning")
     args = parser.parse_args()
     n, K, r = args.steps, args.sonars, args.repeats
 
@@ -140,6 +148,20 @@ def main() -> None:
         sb3 = best(lambda: sb3_rate(max(n // teams, 100), teams, K), r)
         print(f"ParameterSharingVecEnv {teams}x{K}:        {sb3:12,.0f} agent-steps/s"
               f"   ratio to CartPole {sb3 / cart:.3f}")
+
+    cases = {
+        "CartPole-v1 steps/s": lambda th: cartpole_rate(5 * n),
+        f"parallel_env K={K} T=1 team steps/s": lambda th: parallel_rate(n, K, 1, threads=th)[0],
+        f"parallel_env K={K} T=2 team steps/s": lambda th: parallel_rate(n, K, 2, threads=th)[0],
+        f"AEC env K={K} agent-steps/s": lambda th: aec_rate(n * K, K, threads=th),
+    }
+    if args.sb3:
+        cases[f"ParameterSharingVecEnv 16x{K} agent-steps/s"] = (
+            lambda th: sb3_rate(max(n // 16, 100), 16, K, threads=th)
+        )
+    fig, loads = measure(cases, args.busy, r)
+    print(f"\nunder each condition, best of {r} interleaved rounds; {header(args.busy, loads)}")
+    print(table([(k, {c: fig[c][k] for c in fig}, "/s") for k in cases], args.busy))
 
 
 if __name__ == "__main__":
