@@ -32,6 +32,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import functools
+import numbers
 import os
 import sys
 from collections.abc import Iterator
@@ -96,13 +97,16 @@ def configure() -> None:
 
 
 def _parse(value, what: str) -> int | None:
-    if value is None or value == "":
+    """An integer >= 1, or None; ``what`` names the setting in the ValueError. Text only
+    from the environment variable."""
+    if value is None or (isinstance(value, str) and value.strip() == "" and what == ENV_VAR):
         return None
-    try:
+    n = 0
+    if isinstance(value, str) and what == ENV_VAR:
+        n = int(value) if value.strip().isdigit() else 0
+    elif isinstance(value, numbers.Integral) and not isinstance(value, bool):
         n = int(value)
-    except (TypeError, ValueError):
-        n = 0
-    if isinstance(value, bool) or n < 1 or (not isinstance(value, str) and n != value):
+    if n < 1:
         raise ValueError(f"{what}={value!r}: expected an integer >= 1 (threads) or None")
     return n
 
