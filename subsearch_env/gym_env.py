@@ -54,11 +54,25 @@ def info_arrays(core: SearchCore, sonar: int = 0) -> dict[str, np.ndarray]:
 
 
 def env_info(core: SearchCore, b: int, sonar: int = 0) -> dict[str, Any]:
-    """``info`` of environment ``b`` with Python scalars (the single-environment form)."""
-    return {
-        k: (v.item(b) if v.ndim == 1 else v[b].copy())
-        for k, v in _info_fields(core, sonar).items()
+    """``info`` of environment ``b`` with Python scalars (the single-environment form):
+    the values and key order of :func:`info_arrays` row ``b``, read element by element
+    (building the (B,) arrays first cost a third of a single env's step)."""
+    n_found = core.n_found.item(b)
+    info = {
+        "elapsed_s": core.time_s.item(b),
+        "step": core.steps.item(b),
+        "prob_success": core.prob_success.item(b),
+        "cost": core.cost.item(b, sonar),
+        "detected": n_found == core.n_targets,
+        "n_found": n_found,
+        "off_grid": core.off_grid.item(b, sonar),
+        "target_cell": (
+            core.target_cell[b].copy() if core.n_targets > 1 else core.target_cell.item(b, 0)
+        ),
     }
+    if core.action_mode == "move":
+        info["action_mask"] = core.move_masks[core.sonar_cell.item(b, sonar)].copy()
+    return info
 
 
 class SubSearchEnv(gym.Env):
