@@ -82,18 +82,20 @@ def _num(v: float) -> str:
 
 def table(rows: list[tuple[str, dict[str, float], str]], busy: int) -> str:
     """Rows (label, {condition: rate}, unit) side by side, with the issue's two checks:
-    quiet default / quiet one thread (>= 1) and busy default / quiet one thread (>= 0.8)."""
+    quiet default / quiet one thread (>= 1) and busy default / quiet one thread (>= 0.8),
+    and busy default / busy one thread: the threads' own effect under the same load (a
+    collapse shows there first when other processes load the machine as well)."""
     conds = [c for c, _, _ in conditions(busy)]
     width = max(len(r[0]) for r in rows)
     head = f"{'':{width}}  " + "  ".join(f"{c:>20}" for c in conds) + "   quiet/1t"
     if busy:
-        head += "   busy/quiet-1t"
+        head += "   busy/quiet-1t   busy/busy-1t"
     lines = [head]
     for label, fig, unit in rows:
         line = f"{label:{width}}  " + "  ".join(f"{_num(fig[c])} {unit:>5}" for c in conds)
         ref = fig["quiet 1 thread"]
         line += f"   {fig['quiet'] / ref:8.2f}"
         if busy:
-            line += f"   {fig[conds[2]] / ref:14.2f}"
+            line += f"   {fig[conds[2]] / ref:14.2f}   {fig[conds[2]] / fig[conds[3]]:12.2f}"
         lines.append(line)
     return "\n".join(lines)
