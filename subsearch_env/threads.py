@@ -147,12 +147,15 @@ def limit(threads: int | None) -> Iterator[int]:
 
 
 def honour(method):
-    """Decorator of a method of an object with a ``threads`` attribute: its kernels run
-    under :func:`limit` when ``threads`` is set (nothing is changed when it is None)."""
+    """Decorator of a method of a :class:`~subsearch_env.core.SearchCore`: its kernels run
+    under :func:`limit` when ``threads`` is between 2 and numba's count. (None: nothing to
+    change; 1: the core picked its serial belief kernels and its drift model limits
+    itself, so the per-call cost of changing numba's count is saved.)"""
 
     @functools.wraps(method)
     def wrapper(self, *args, **kwargs):
-        if self.threads is None:
+        t = self.threads
+        if t is None or t == 1 or t >= numba.config.NUMBA_NUM_THREADS:
             return method(self, *args, **kwargs)
         with limit(self.threads):
             return method(self, *args, **kwargs)
