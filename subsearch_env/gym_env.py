@@ -20,7 +20,7 @@ from .spaces import (
 
 #: Env keyword arguments that are options of the core, not scenario fields.
 CORE_OPTIONS = ("action_mode", "reward_mode", "travel_cost", "equipment", "n_targets",
-                "forecast_steps")
+                "forecast_steps", "threads")
 
 
 def build_core(scenario, n_envs: int, n_sonars: int, kwargs: dict[str, Any]) -> SearchCore:
@@ -56,11 +56,25 @@ def info_arrays(core: SearchCore, sonar: int = 0) -> dict[str, np.ndarray]:
 
 
 def env_info(core: SearchCore, b: int, sonar: int = 0) -> dict[str, Any]:
-    """``info`` of environment ``b`` with Python scalars (the single-environment form)."""
-    return {
-        k: (v.item(b) if v.ndim == 1 else v[b].copy())
-        for k, v in _info_fields(core, sonar).items()
+    """``info`` of environment ``b`` with Python scalars (the single-environment form):
+    the values and key order of :func:`info_arrays` row ``b``, read element by element
+    (building the (B,) arrays first cost a third of a single env's step)."""
+    n_found = core.n_found.item(b)
+    info = {
+        "elapsed_s": core.time_s.item(b),
+        "step": core.steps.item(b),
+        "prob_success": core.prob_success.item(b),
+        "cost": core.cost.item(b, sonar),
+        "detected": n_found == core.n_targets,
+        "n_found": n_found,
+        "off_grid": core.off_grid.item(b, sonar),
+        "target_cell": (
+            core.target_cell[b].copy() if core.n_targets > 1 else core.target_cell.item(b, 0)
+        ),
     }
+    if core.action_mode == "move":
+        info["action_mask"] = core.move_masks[core.sonar_cell.item(b, sonar)].copy()
+    return info
 
 
 class SubSearchEnv(gym.Env):
@@ -165,6 +179,7 @@ class SubSearchEnv(gym.Env):
     | `forecast_steps` | `0`         | k > 0 adds the `forecast` observation, k steps ahead |
     | `equipment`    | scenario's    | catalog key of the sonar's platform (list of one)    |
     | `render_mode`  | `None`        | `"rgb_array"` or `"human"`                           |
+    | `threads`      | `None`        | most threads of the kernels (`SUBSEARCH_THREADS`)    |
     | `**overrides`  |               | any `Scenario` field, e.g. `belief_mode="particle"`  |
 
     ```python
