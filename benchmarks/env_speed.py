@@ -74,12 +74,13 @@ def main() -> None:
     n, steps = args.envs, args.steps
     vsteps = max(steps // 20, 200)
     pk = {"belief_mode": "particle", "n_particles": 1000}
+    po = {"belief_mode": "poisson"}  # the benchmark's Poisson belief (its ensemble form)
     cases = {
         "cart": lambda th: single_rate(CartPoleEnv(), steps),
         "cart_vec": lambda th: vector_rate(CartPoleVectorEnv(num_envs=n), n, vsteps * 4),
-        "poisson": lambda th: single_rate(SubSearchEnv("benchmark", threads=th), steps),
+        "poisson": lambda th: single_rate(SubSearchEnv("benchmark", threads=th, **po), steps),
         "poisson_vec": lambda th: vector_rate(
-            SubSearchVectorEnv(n, "benchmark", threads=th), n, vsteps // 2
+            SubSearchVectorEnv(n, "benchmark", threads=th, **po), n, vsteps // 2
         ),
         "particle": lambda th: single_rate(
             SubSearchEnv("benchmark", threads=th, **pk), steps // 2
@@ -89,7 +90,7 @@ def main() -> None:
         ),
         "sync": lambda th: vector_rate(
             gym.vector.SyncVectorEnv(
-                [lambda: SubSearchEnv("benchmark", threads=th) for _ in range(n)]
+                [lambda: SubSearchEnv("benchmark", threads=th, **po) for _ in range(n)]
             ),
             n, max(vsteps // 10, 50),
         ),
