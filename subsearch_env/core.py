@@ -49,6 +49,7 @@ from .episodes import Episode, EpisodeBank
 from .grid import MOVES, Grid
 from .scenario import Scenario
 from .sensors import detection_probability, load_catalog
+from .types import BeliefOut, EpisodeConstants, RingPrior, SearchState
 
 ACTION_MODES = ("move", "cell")
 #: From this many beliefs (environments x targets) a step's belief update uses all cores.
@@ -155,6 +156,20 @@ class SearchCore:
         self._threaded = B * T >= THREADED_BELIEFS and _threads.resolve(self.threads) > 1
         self.elapsed = np.zeros((B, 1), dtype=np.float32)  # observed fraction of the window
         self.n_found = np.zeros(B, dtype=np.int64)
+        # The kernels' views of the arrays above (updated in place, never rebound).
+        self.state = SearchState(
+            clock=self.time_s, steps=self.steps, sonar_cell=self.sonar_cell, track=self.track,
+            target_cell=self.target_cell, found=self.found, n_found=self.n_found,
+            elapsed=self.elapsed, cost=self.cost, prob_success=self.prob_success,
+            off_grid=self.off_grid,
+        )
+        self.constants = EpisodeConstants(
+            targets_xy=self._targets_xy, times=self._times, draws=self._draws, q=self.q,
+            cost_per_step=self.cost_per_step, cell_size=float(s.cell_size_m), nx=int(self.nx),
+            ny=int(self.ny), t0=float(s.t0_s), horizon_s=float(s.horizon_s),
+            step_s=float(s.step_s), detection_reward=float(s.detection_reward),
+            expected=bool(self._expected),
+        )
         self._no_look = np.zeros((B, K), dtype=np.int64)  # a reset's belief: no look yet
         self._no_look_factor = np.ones((B, K))
         if self.particle:
@@ -237,7 +252,6 @@ class SearchCore:
     @_threads.honour
     def reset(self, envs) -> None:
         """Start the next episode of each environment in ``envs``."""
-        s = self.scenario
         envs = np.atleast_1d(np.asarray(envs, dtype=np.int64))
         starts = np.empty((len(envs), 2))
         bank_next = self.bank.next
@@ -255,11 +269,7 @@ class SearchCore:
             if self._ensemble:
                 self._pmf_seq[b] = ep.ring_pmf
                 self._relax[b] = ep.relax
-        kernels.reset_state(
-            envs, starts, self._targets_xy, s.cell_size_m, self.nx, self.ny, s.t0_s,
-            self.time_s, self.steps, self.sonar_cell, self.track, self.target_cell, self.found,
-            self.n_found, self.elapsed, self.cost, self.prob_success, self.off_grid,
-        )
+        kernels.reset_state(envs, starts, self.state, self.constants)
         if self.particle:
             self._reset_particles(envs)
         self._reset_belief(envs)
@@ -313,15 +323,19 @@ class SearchCore:
         rows = np.arange(len(envs))
         return xy[rows, ..., i0, :] * (1.0 - w) + xy[rows, ..., i0 + 1, :] * w
 
-    def _poisson_inputs(self, times: np.ndarray) -> tuple[np.ndarray, ...]:
+    def _poisson_inputs(self, times: np.ndarray) -> RingPrior:
         """The Poisson kernel's ring prior at ``times`` (B,): pmf table and the index of each
         env's row (also of its relax factor), the centres and each env's index, the ring
-        tables, and whether rows are renormalised over the grid (the paper's form). By step
-        number in ``steps`` when every step lasts t_i (looked up inside the kernel, after
-        the step count advanced)."""
-        rings = (self._inv_counts, self._ring_of, not self._ensemble, self._relax)
+        tables, whether rows are renormalised over the grid (the paper's form), and the
+        survival map. By step number in ``steps`` when every step lasts t_i (looked up
+        inside the kernel, after the step count advanced)."""
+
+        def prior(pmf, index, centres, centre_index) -> RingPrior:
+            return RingPrior(pmf, index, centres, centre_index, self._inv_counts,
+                             self._ring_of, not self._ensemble, self._relax, self.survival)
+
         if self.fixed_time:
-            return (self._pmf_seq, self.steps, self._centre_seq, self.steps, *rings)
+            return prior(self._pmf_seq, self.steps, self._centre_seq, self.steps)
         s = self.scenario
         c = self._interp_envs(self._forecast, self._rows, times)
         cx, cy = self.grid.nearest_cell(c[:, 0], c[:, 1])
@@ -330,10 +344,10 @@ class SearchCore:
         if self._ensemble:  # the nearest search-interval boundary's rings
             k = np.rint((np.maximum(times, s.t0_s) - s.t0_s) / s.step_s).astype(np.int64)
             index = np.minimum(k, self.horizon)
-            return (self._pmf_seq, index, centres, no_index, *rings)
+            return prior(self._pmf_seq, index, centres, no_index)
         lam = poisson_lambda(np.maximum(times, s.t0_s), s.t0_s, s.poisson_mp)
         pmf = np.broadcast_to(_pmf_rows(lam, self._n_k - 1), (self.n_envs, self._n_k))
-        return (np.ascontiguousarray(pmf)[:, None, :], no_index, centres, no_index, *rings)
+        return prior(np.ascontiguousarray(pmf)[:, None, :], no_index, centres, no_index)
 
     @property
     def belief(self) -> np.ndarray:
@@ -378,20 +392,20 @@ class SearchCore:
             alive = ~self.found
             per = out.reshape(self.n_envs, self.n_targets, -1) * alive[..., None]
             return per.sum(axis=1) / np.maximum(alive.sum(axis=1), 1)[:, None]
-        lead = self.time_s + k * s.step_s
-        pmf, index, centres, centre_index, inv, ring_of, renorm, relax = (
-            self._poisson_inputs(lead))
+        prior = self._poisson_inputs(self.time_s + k * s.step_s)
         if self.fixed_time:  # the rows k steps on (the kernel clips at the horizon)
-            index = centre_index = self.steps + k
+            prior = prior._replace(pmf_index=self.steps + k, centre_index=self.steps + k)
         # every look record is kept by the k relax factors still to come
+        relax = prior.relax
         cols = np.minimum(self.steps[:, None] + np.arange(1, k + 1), relax.shape[1] - 1)
         rows = np.minimum(self._rows, relax.shape[0] - 1)[:, None]
         keep = relax[rows, cols].prod(axis=1, keepdims=True)
-        out = np.empty((self.n_envs, self.n_cells))
-        kernels.poisson_step(pmf, index, centres, centre_index, inv, ring_of, renorm, keep,
-                             self.survival.copy(), self._no_look, self._no_look_factor, out,
-                             np.empty(out.shape, dtype=np.float32), np.empty(self.n_envs))
-        return out
+        prior = prior._replace(relax=keep, survival=self.survival.copy())
+        out = BeliefOut(np.empty((self.n_envs, self.n_cells)),
+                        np.empty((self.n_envs, self.n_cells), dtype=np.float32),
+                        np.empty(self.n_envs))
+        kernels.poisson_step(*prior, self._no_look, self._no_look_factor, *out)
+        return out.belief
 
     def observed_forecast(self) -> np.ndarray:
         """(B, C) float32 :meth:`forecast_belief`, a fresh array (the observation's
@@ -409,6 +423,11 @@ class SearchCore:
             out = per.sum(axis=1) / np.maximum(alive.sum(axis=1), 1)
         return out.astype(np.float32).reshape(self.n_envs, 1)
 
+    def _belief_out(self, every_row: bool) -> BeliefOut:
+        """Where the kernels write the next belief: the posterior, a float32 observation
+        buffer (:meth:`_obs_buffer`) and the outside-the-grid probability."""
+        return BeliefOut(self._post, self._obs_buffer(every_row), self.outside)
+
     def _obs_buffer(self, every_row: bool) -> np.ndarray:
         """The float32 buffer the kernels write next: a new one once the current one was
         handed out (a copy when only some rows will be written)."""
@@ -424,15 +443,11 @@ class SearchCore:
             pos = self.pf.state.position
             kernels.particle_reset(envs, pos, self.pf._w, self.n_targets,
                                    self._no_look, self._no_look_factor,
-                                   self.scenario.cell_size_m, self.nx, self.ny, self._post,
-                                   self._obs_buffer(every_row=False), self.outside)
+                                   self.scenario.cell_size_m, self.nx, self.ny,
+                                   *self._belief_out(every_row=False))
         else:
-            pmf, pmf_index, centres, centre_index, inv, ring_of, renorm, relax = (
-                self._poisson_inputs(self.time_s))
-            kernels.poisson_reset(envs, pmf, pmf_index, centres, centre_index, inv, ring_of,
-                                  renorm, relax, self.survival, self._no_look,
-                                  self._no_look_factor, self._post,
-                                  self._obs_buffer(every_row=False), self.outside)
+            kernels.poisson_reset(envs, *self._poisson_inputs(self.time_s), self._no_look,
+                                  self._no_look_factor, *self._belief_out(every_row=False))
         if self._combined is not None:
             self._combine()
 
@@ -470,7 +485,7 @@ class SearchCore:
         s = self.scenario
         if self.action_mode == "move":
             dest = self._move_dest[self.sonar_cell, actions]
-            self.off_grid = self._move_off[self.sonar_cell, actions]
+            self.off_grid[:] = self._move_off[self.sonar_cell, actions]
         else:
             dest = np.array(actions, dtype=np.int64)  # a copy: the sonar state must not alias
         if self.fixed_time:
@@ -481,28 +496,15 @@ class SearchCore:
             transit = np.hypot(ix1 - ix0, iy1 - iy0) * s.cell_size_m / self.speed_ms
             duration = s.step_s + transit.max(axis=1)
         if not self.particle:  # one compiled call: detection, Bayes, rewards
-            pmf, pmf_index, centres, centre_index, inv, ring_of, renorm, relax = (
-                self._poisson_inputs(self.time_s + duration))
             return kernels.poisson_search_step(
-                dest, duration, self.time_s, self.steps, self.sonar_cell, self.track,
-                self._targets_xy, self._times, self.target_cell, self.found, self.q,
-                self._draws, s.cell_size_m, self.nx, self.ny, s.horizon_s, pmf, pmf_index,
-                centres, centre_index, inv, ring_of, renorm, relax, self.survival, self._post,
-                self._obs_buffer(every_row=True), self.outside, s.t0_s,
-                s.detection_reward, self.cost_per_step, s.step_s, self._expected, self.cost,
-                self.prob_success, self.elapsed, self.n_found, self._threaded,
+                dest, duration, self.state, self.constants,
+                self._poisson_inputs(self.time_s + duration),
+                self._belief_out(every_row=True), self._threaded,
             )
         self._drift_particles(duration)
-        pos = self.pf.state.position
         rewards, terminated, truncated, detected, ess = kernels.particle_search_step(
-            dest, duration, self.time_s, self.steps, self.sonar_cell, self.track,
-            self._targets_xy, self._times, self.target_cell, self.found, self.q, self._draws,
-            s.cell_size_m, self.nx, self.ny, s.horizon_s, pos, self.pf._w,
-            self._post, self._obs_buffer(every_row=True), self.outside, s.t0_s,
-            s.detection_reward,
-            self.cost_per_step, s.step_s,
-            self._expected, self.cost, self.prob_success, self.elapsed, self.n_found,
-            self._threaded,
+            dest, duration, self.state, self.constants, self.pf.state.position, self.pf._w,
+            self._belief_out(every_row=True), self._threaded,
         )
         self._after_particle_update(ess)
         return rewards, terminated, truncated, detected

@@ -195,32 +195,30 @@ def _label(x, y, cell_size, nx, ny):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def reset_state(  # pragma: no cover
-    envs, starts, targets_xy, cell_size, nx, ny, t0, clock, steps, sonar_cell, track,
-    target_cell, found, n_found, elapsed, cost, prob_success, off_grid,
-):
-    """The state of new episodes of ``envs`` at t0: every sonar in the cell of its
-    episode's start ``starts[i]`` (clipped to the grid, as ``Grid.nearest_cell``), clock
-    t0, no step, look, cost or detection yet, the targets in their cells at t0 (trajectory
-    sample 1 of ``targets_xy``)."""
+def reset_state(envs, starts, st, ep):  # pragma: no cover
+    """The state ``st`` (:class:`~subsearch_env.types.SearchState`) of new episodes of
+    ``envs`` at t0: every sonar in the cell of its episode's start ``starts[i]`` (clipped to
+    the grid, as ``Grid.nearest_cell``), clock t0, no step, look, cost or detection yet, the
+    targets in their cells at t0 (trajectory sample 1 of ``ep.targets_xy``)."""
+    cell_size, nx, ny = ep.cell_size, ep.nx, ep.ny
     for i in range(envs.shape[0]):
         b = envs[i]
         ix = min(max(np.floor(starts[i, 0] / cell_size), 0.0), nx - 1.0)
         iy = min(max(np.floor(starts[i, 1] / cell_size), 0.0), ny - 1.0)
         cell = int(ix) + nx * int(iy)
-        sonar_cell[b, :] = cell
-        track[b, :, :] = cell
-        off_grid[b, :] = False
-        cost[b, :] = 0.0
-        clock[b] = t0
-        steps[b] = 0
-        n_found[b] = 0
-        elapsed[b, 0] = 0.0
-        prob_success[b] = 0.0
-        for j in range(found.shape[1]):
-            found[b, j] = False
-            target_cell[b, j] = _label(targets_xy[b, j, 1, 0], targets_xy[b, j, 1, 1],
-                                       cell_size, nx, ny)
+        st.sonar_cell[b, :] = cell
+        st.track[b, :, :] = cell
+        st.off_grid[b, :] = False
+        st.cost[b, :] = 0.0
+        st.clock[b] = ep.t0
+        st.steps[b] = 0
+        st.n_found[b] = 0
+        st.elapsed[b, 0] = 0.0
+        st.prob_success[b] = 0.0
+        for j in range(st.found.shape[1]):
+            st.found[b, j] = False
+            st.target_cell[b, j] = _label(ep.targets_xy[b, j, 1, 0], ep.targets_xy[b, j, 1, 1],
+                                          cell_size, nx, ny)
 
 
 @njit(cache=True, nogil=True)
@@ -352,11 +350,10 @@ def _particle_row(  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def advance_and_detect(  # pragma: no cover
-    dest, duration, clock, steps, sonar_cell, track, targets_xy, times, target_cell,
-    found, q, draws, cell_size, nx, ny, horizon_s,
-):
-    """Clock, sonar state and detection of one step, per environment.
+def advance_and_detect(dest, duration, st, ep):  # pragma: no cover
+    """Clock, sonar state and detection of one step, per environment (``st`` the
+    :class:`~subsearch_env.types.SearchState`, ``ep`` the
+    :class:`~subsearch_env.types.EpisodeConstants`).
 
     Moves the sonars to ``dest``, advances ``clock`` by ``duration`` and ``steps`` by one,
     records the track, places each target at the new time (linear between the trajectory
@@ -369,6 +366,10 @@ def advance_and_detect(  # pragma: no cover
         factor (B, K): 1 - q of each look (1 for a sweep that ended after the horizon);
         detected (B, T) bool: targets found by this step's looks.
     """
+    clock, steps, sonar_cell, track = st.clock, st.steps, st.sonar_cell, st.track
+    target_cell, found = st.target_cell, st.found
+    targets_xy, times, q, draws = ep.targets_xy, ep.times, ep.q, ep.draws
+    cell_size, nx, ny, horizon_s = ep.cell_size, ep.nx, ep.ny, ep.horizon_s
     n_env, n_son = dest.shape
     n_tgt = found.shape[1]
     n_times = times.shape[0]
@@ -409,10 +410,7 @@ def advance_and_detect(  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def settle_step(  # pragma: no cover
-    swept, alive, detected, duration, clock, t0, horizon_s, detection_reward, cost_per_step,
-    step_s, expected, found, cost, prob_success, elapsed, n_found,
-):
+def settle_step(swept, alive, detected, duration, st, ep):  # pragma: no cover
     """Rewards, costs, success probability and episode ends of one step.
 
     ``swept`` (B, T) or (B, 1) (one for all targets): detection probability of this
@@ -425,6 +423,10 @@ def settle_step(  # pragma: no cover
 
     Returns rewards (B, K), terminated (B,), truncated (B,).
     """
+    clock, found, cost, prob_success = st.clock, st.found, st.cost, st.prob_success
+    elapsed, n_found = st.elapsed, st.n_found
+    t0, horizon_s, step_s = ep.t0, ep.horizon_s, ep.step_s
+    detection_reward, cost_per_step, expected = ep.detection_reward, ep.cost_per_step, ep.expected
     n_env, n_tgt = found.shape
     n_son = cost_per_step.shape[0]
     rewards = np.empty((n_env, n_son))
@@ -458,66 +460,48 @@ def settle_step(  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def poisson_search_step(  # pragma: no cover
-    dest, duration, clock, steps, sonar_cell, track, targets_xy, times, target_cell, found, q,
-    draws, cell_size, nx, ny, horizon_s, pmf, pmf_index, centres, centre_index, inv_counts,
-    ring_of, renormalise, relax, survival, belief_out, obs_out, outside_out, t0, detection_reward,
-    cost_per_step, step_s, expected, cost, prob_success, elapsed, n_found, threaded,
-):
+def poisson_search_step(dest, duration, st, ep, prior, out, threaded):  # pragma: no cover
     """One step with the Poisson belief: :func:`advance_and_detect`, :func:`poisson_step`
-    (``threaded``: :func:`poisson_step_threads`) and :func:`settle_step` in one call.
-    Returns rewards, terminated, truncated, detected."""
-    alive = ~found
-    factor, detected = advance_and_detect(
-        dest, duration, clock, steps, sonar_cell, track, targets_xy, times, target_cell,
-        found, q, draws, cell_size, nx, ny, horizon_s,
-    )
-    # (pmf_index and centre_index may be ``steps`` itself: they are read after the advance)
+    (``threaded``: :func:`poisson_step_threads`) and :func:`settle_step` in one call
+    (``prior``: :class:`~subsearch_env.types.RingPrior`, ``out``:
+    :class:`~subsearch_env.types.BeliefOut`). Returns rewards, terminated, truncated,
+    detected."""
+    alive = ~st.found
+    factor, detected = advance_and_detect(dest, duration, st, ep)
+    # (prior.pmf_index and prior.centre_index may be ``st.steps`` itself: they are read
+    # after the advance)
     if threaded:
         swept = poisson_step_threads(
-            pmf, pmf_index, centres, centre_index, inv_counts, ring_of, renormalise, relax,
-            survival, dest, factor, belief_out, obs_out, outside_out,
+            prior.pmf, prior.pmf_index, prior.centres, prior.centre_index, prior.inv_counts,
+            prior.ring_of, prior.renormalise, prior.relax, prior.survival, dest, factor,
+            out.belief, out.obs, out.outside,
         )
     else:
         swept = poisson_step(
-            pmf, pmf_index, centres, centre_index, inv_counts, ring_of, renormalise, relax,
-            survival, dest, factor, belief_out, obs_out, outside_out,
+            prior.pmf, prior.pmf_index, prior.centres, prior.centre_index, prior.inv_counts,
+            prior.ring_of, prior.renormalise, prior.relax, prior.survival, dest, factor,
+            out.belief, out.obs, out.outside,
         )
-    rewards, terminated, truncated = settle_step(
-        swept.reshape(-1, 1), alive, detected, duration, clock, t0, horizon_s,
-        detection_reward, cost_per_step, step_s, expected, found, cost, prob_success,
-        elapsed, n_found,
-    )
+    rewards, terminated, truncated = settle_step(swept.reshape(-1, 1), alive, detected,
+                                                 duration, st, ep)
     return rewards, terminated, truncated, detected
 
 
 @njit(cache=True, nogil=True)
-def particle_search_step(  # pragma: no cover
-    dest, duration, clock, steps, sonar_cell, track, targets_xy, times, target_cell, found, q,
-    draws, cell_size, nx, ny, horizon_s, pos, weights, belief_out, obs_out, outside_out, t0,
-    detection_reward, cost_per_step, step_s, expected, cost, prob_success, elapsed, n_found,
-    threaded,
-):
+def particle_search_step(dest, duration, st, ep, pos, weights, out, threaded):  # pragma: no cover
     """One step with the particle belief (the clouds already drifted to the new time):
     :func:`advance_and_detect`, :func:`particle_step` (``threaded``:
     :func:`particle_step_threads`) and :func:`settle_step` in one call.
     Returns rewards, terminated, truncated, detected and each filter's ESS."""
-    alive = ~found
-    factor, detected = advance_and_detect(
-        dest, duration, clock, steps, sonar_cell, track, targets_xy, times, target_cell,
-        found, q, draws, cell_size, nx, ny, horizon_s,
-    )
-    n_tgt = found.shape[1]
+    alive = ~st.found
+    factor, detected = advance_and_detect(dest, duration, st, ep)
+    n_tgt = st.found.shape[1]
     if threaded:
-        swept, ess = particle_step_threads(pos, weights, n_tgt, dest, factor, cell_size, nx,
-                                           ny, belief_out, obs_out, outside_out)
+        swept, ess = particle_step_threads(pos, weights, n_tgt, dest, factor, ep.cell_size,
+                                           ep.nx, ep.ny, out.belief, out.obs, out.outside)
     else:
-        swept, ess = particle_step(pos, weights, n_tgt, dest, factor, cell_size, nx, ny,
-                                   belief_out, obs_out, outside_out)
-    rewards, terminated, truncated = settle_step(
-        swept.reshape(-1, n_tgt), alive, detected, duration, clock, t0, horizon_s,
-        detection_reward, cost_per_step, step_s, expected, found, cost, prob_success,
-        elapsed, n_found,
-    )
+        swept, ess = particle_step(pos, weights, n_tgt, dest, factor, ep.cell_size, ep.nx,
+                                   ep.ny, out.belief, out.obs, out.outside)
+    rewards, terminated, truncated = settle_step(swept.reshape(-1, n_tgt), alive, detected,
+                                                 duration, st, ep)
     return rewards, terminated, truncated, detected, ess
-
