@@ -3,8 +3,8 @@
 Prints steps per second (random actions, resets included) and the ratios the Gymnasium
 environment issue asks for:
 
-* Poisson belief: single env vs unwrapped CartPole-v1; native vector env (64 envs) vs
-  CartPole's native vector env (64 envs).
+* Poisson belief, the benchmark's (ensemble) form and the paper's eq 4-5: single env vs
+  unwrapped CartPole-v1; native vector env (64 envs) vs CartPole's native vector env.
 * Particle belief (1,000 particles): the same two ratios.
 * Native vector env vs Gymnasium's SyncVectorEnv over 64 single envs.
 
@@ -75,12 +75,17 @@ def main() -> None:
     vsteps = max(steps // 20, 200)
     pk = {"belief_mode": "particle", "n_particles": 1000}
     po = {"belief_mode": "poisson"}  # the benchmark's Poisson belief (its ensemble form)
+    pp = {"belief_mode": "poisson", "poisson_form": "paper"}  # the paper's eq 4-5
     cases = {
         "cart": lambda th: single_rate(CartPoleEnv(), steps),
         "cart_vec": lambda th: vector_rate(CartPoleVectorEnv(num_envs=n), n, vsteps * 4),
         "poisson": lambda th: single_rate(SubSearchEnv("benchmark", threads=th, **po), steps),
         "poisson_vec": lambda th: vector_rate(
             SubSearchVectorEnv(n, "benchmark", threads=th, **po), n, vsteps // 2
+        ),
+        "paper": lambda th: single_rate(SubSearchEnv("benchmark", threads=th, **pp), steps),
+        "paper_vec": lambda th: vector_rate(
+            SubSearchVectorEnv(n, "benchmark", threads=th, **pp), n, vsteps // 2
         ),
         "particle": lambda th: single_rate(
             SubSearchEnv("benchmark", threads=th, **pk), steps // 2
@@ -101,7 +106,9 @@ def main() -> None:
     print(f"best of {args.repeats} rounds; {header(args.busy, loads)}")
     print(f"CartPole-v1 unwrapped:            {best['cart']:12,.0f} steps/s")
     print(f"CartPoleVectorEnv({n}):            {best['cart_vec']:12,.0f} env-steps/s")
-    targets = {"poisson": (0.25, 0.3), "particle": (0.1, 0.05)}
+    # (the Poisson targets were set for the paper's form; the ensemble form also drifts
+    # 128 particles per episode to build its rings)
+    targets = {"poisson": (0.25, 0.3), "paper": (0.25, 0.3), "particle": (0.1, 0.05)}
     for mode, (ts, tv) in targets.items():
         single, vec = best[mode], best[mode + "_vec"]
         print(f"SubSearch {mode:8s} single:        {single:12,.0f} steps/s"
@@ -115,6 +122,7 @@ def main() -> None:
     labels = {
         "cart": "CartPole-v1", "cart_vec": f"CartPoleVectorEnv({n})",
         "poisson": "Poisson single", "poisson_vec": f"Poisson vector({n})",
+        "paper": "Poisson paper single", "paper_vec": f"Poisson paper vector({n})",
         "particle": "particle single", "particle_vec": f"particle vector({n})",
         "sync": f"SyncVectorEnv({n})",
     }

@@ -7,7 +7,7 @@ fine integration. This script prints, for N seeded episodes (seed s: the same ta
 every policy), in each belief mode:
 
 * the success rate of greedy, random and the perfect-information bound ``oracle`` (marked
-  as such: it reads the target's true path) with 95% bootstrap CIs;
+  as such: it reads the target's true path) with Wilson 95% intervals;
 * the fraction of greedy's looks with the target off the grid;
 
 and, once, the difference between the targets' paths integrated at the preset's
@@ -22,13 +22,13 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from scipy import stats
 
 from agents import make_policy
 from agents.oracle import LABEL as ORACLE_LABEL
 from subsearch_env import SubSearchEnv, load_scenario
 from subsearch_env.drift import DriftModel
 from subsearch_env.episodes import EpisodeBank
+from train.calibration import wilson_interval
 
 BELIEFS = {
     "particle (default)": {},
@@ -78,12 +78,11 @@ def main() -> None:
         env = SubSearchEnv("benchmark", **overrides)
         for name in ("greedy", "random", "oracle"):
             found, off = play(env, name, n)
-            found = found.astype(float)
-            ci = stats.bootstrap((found,), np.mean, random_state=0).confidence_interval
+            lo, hi = wilson_interval(int(found.sum()), n)
             shown = ORACLE_LABEL if name == "oracle" else name
             extra = f"  target off the grid in {off:.1%} of looks" if name == "greedy" else ""
             print(f"  belief={label:24s} {shown:38s} success {found.mean():6.1%}"
-                  f"  95% CI [{ci.low:.1%}, {ci.high:.1%}]{extra}")
+                  f"  95% CI [{lo:.1%}, {hi:.1%}]{extra}")
     d = integration_error(n)
     dt = load_scenario("benchmark").drift_dt_s
     print(f"targets integrated at {dt:.0f} s vs 300 s: median {np.median(d):.0f} m, "

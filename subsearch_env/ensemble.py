@@ -29,13 +29,14 @@ import math
 from functools import lru_cache
 
 import numpy as np
+from numba import njit
 
 from .belief import lattice_uniforms
 
 #: Particles of the ensemble of one episode.
 ENSEMBLE_SIZE = 128
 
-__all__ = ["ENSEMBLE_SIZE", "ensemble_uniforms", "euclidean_rings", "relax_factors", "ring_pmf"]
+__all__ = ["ENSEMBLE_SIZE", "ensemble_rings", "ensemble_uniforms", "euclidean_rings"]
 
 
 def ensemble_uniforms(n_episodes: int) -> np.ndarray:
@@ -64,29 +65,39 @@ def euclidean_rings(nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
     return ring_of, inv
 
 
-def ring_pmf(
-    ens_xy: np.ndarray, centres: np.ndarray, cell_size: float, n_k: int
-) -> np.ndarray:
-    """(E, n_times, n_k) the fraction of each episode's ensemble in each Euclidean ring
-    around its forecast cell.
+@njit(cache=True, nogil=True)
+def ensemble_rings(ens, shift, centres, cell_size, n_k):  # pragma: no cover
+    """The ring prior and the relax factors of E episodes from their ensembles.
 
-    ens_xy: (E, M, n_times, 2) ensemble positions [m]; centres: (E, n_times, 2) int64
-    forecast cells (ix, iy). Particles in rings beyond n_k - 1 are left out (outside)."""
-    E, M, n_times, _ = ens_xy.shape
-    ix = np.floor(ens_xy[..., 0] / cell_size) - centres[:, None, :, 0]
-    iy = np.floor(ens_xy[..., 1] / cell_size) - centres[:, None, :, 1]
-    k = np.rint(np.hypot(ix, iy))  # (E, M, n_times)
-    ok = k < n_k
-    rows = np.arange(E * n_times).reshape(E, 1, n_times) * n_k
-    flat = np.where(ok, rows + k.astype(np.int64, copy=False), -1)
-    counts = np.bincount(flat[ok], minlength=E * n_times * n_k)
-    return counts.reshape(E, n_times, n_k) / M
+    ens: (n_times, E * M, 2) ensemble positions [m] at the search-interval boundaries
+    (episode e owns particles e M .. e M + M - 1), before the episode's placement
+    ``shift`` (E, 2) [m]; centres: (E, n_times, 2) int64 forecast cells (ix, iy).
 
-
-def relax_factors(ens_xy: np.ndarray, cell_size: float) -> np.ndarray:
-    """(E, n_times) the share of a cell's look record kept from one sample time to the
-    next, ``exp(-(4 / pi) d)`` (module docstring); 1 at the first sample."""
-    step = np.hypot(*np.moveaxis(np.diff(ens_xy, axis=2), -1, 0)).mean(axis=1)  # (E, n - 1)
-    out = np.ones((ens_xy.shape[0], ens_xy.shape[2]))
-    out[:, 1:] = np.exp(-(4.0 / math.pi) * step / cell_size)
-    return out
+    Returns ``ring_pmf`` (E, n_times, n_k): the fraction of each ensemble in each Euclidean
+    ring ``round(|cell - centre|)`` (particles in rings beyond n_k - 1 are left out: they
+    are outside), and ``relax`` (E, n_times): ``exp(-(4 / pi) d)``, d the ensemble's mean
+    displacement since the previous time in cells (1 at the first)."""
+    n_times, total, _ = ens.shape
+    E = shift.shape[0]
+    M = total // E
+    rings = np.zeros((E, n_times, n_k))
+    relax = np.ones((E, n_times))
+    w = 1.0 / M
+    rate = 4.0 / math.pi / cell_size
+    for e in range(E):
+        sx, sy = shift[e, 0], shift[e, 1]
+        for t in range(n_times):
+            cx, cy = centres[e, t, 0], centres[e, t, 1]
+            moved = 0.0
+            for m in range(e * M, (e + 1) * M):
+                x, y = ens[t, m, 0], ens[t, m, 1]
+                dx = np.floor((x + sx) / cell_size) - cx
+                dy = np.floor((y + sy) / cell_size) - cy
+                k = np.rint(math.sqrt(dx * dx + dy * dy))
+                if k < n_k:
+                    rings[e, t, int(k)] += w
+                if t > 0:
+                    moved += math.hypot(x - ens[t - 1, m, 0], y - ens[t - 1, m, 1])
+            if t > 0:
+                relax[e, t] = math.exp(-rate * moved / M)
+    return rings, relax

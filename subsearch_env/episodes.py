@@ -32,7 +32,7 @@ from numpy.random import PCG64, Generator, SeedSequence
 from numpy.random.bit_generator import ISpawnableSeedSequence
 
 from .drift import DriftModel, DriftState, vehicle_rows
-from .ensemble import ENSEMBLE_SIZE, ensemble_uniforms, relax_factors, ring_pmf
+from .ensemble import ENSEMBLE_SIZE, ensemble_rings, ensemble_uniforms
 from .grid import Grid
 from .pcg64 import pcg64_doubles
 from .scenario import EPISODE_DRAWS, Scenario
@@ -332,10 +332,10 @@ class EpisodeBank:
             self._left[s] += size
             i += size
 
-    def _place(self, xy: np.ndarray, vehicles: np.ndarray, values) -> None:
+    def _place(self, xy: np.ndarray, vehicles: np.ndarray, values) -> np.ndarray:
         """``grid_placement="forecast"``: translate each episode (in place) so that the
         forecast's path over the search window (its bounding box) is centred on the grid;
-        the sonar's start, shifted too, is clipped to the grid."""
+        the sonar's start, shifted too, is clipped to the grid. Returns the shifts (E, 2)."""
         path = xy[:, self.n_targets, 1:]  # (E, n + 1, 2): the forecast at t0 .. horizon
         centre = 0.5 * (path.min(axis=1) + path.max(axis=1))
         width, height = self.scenario.extent_m
@@ -346,6 +346,7 @@ class EpisodeBank:
         start = values.sonar_start + shift
         np.clip(start[:, 0], 0.0, width, out=values.sonar_start[:, 0])
         np.clip(start[:, 1], 0.0, height, out=values.sonar_start[:, 1])
+        return shift
 
     def _seed_words(self, requests: list[tuple[int, int, int]]) -> np.ndarray:
         """The PCG64 seed words (E, 2, 4) of the requested episodes' EPISODE and BELIEF
@@ -396,14 +397,16 @@ class EpisodeBank:
             noise_rng.bit_generator.advance(n_draws)  # past the doubles drawn above
         else:
             noise_rng = self._no_noise
-        xy = np.empty((E, per + M, len(self.times_s), 2))
+        n_times = len(self.times_s)
+        xy = np.empty((E, per, n_times, 2))
+        ens = np.empty((n_times, E * M, 2)) if M else None  # the ensemble, time-major
         n_main = E * per
 
-        def sample(k: int) -> None:  # particles by episode: its own, then its ensemble
+        def sample(k: int) -> None:
             pos = state.position
-            xy[:, :per, k] = pos[:n_main, :2].reshape(E, per, 2)
+            xy[:, :, k] = pos[:n_main, :2].reshape(E, per, 2)
             if M:
-                xy[:, per:, k] = pos[n_main:, :2].reshape(E, M, 2)
+                ens[k] = pos[n_main:, :2]
 
         sample(0)
         run = self.drift._run  # what advance() does after its argument checks
@@ -412,16 +415,18 @@ class EpisodeBank:
             sample(k)
             if state.resting.all():  # nothing moves or draws any more (drift module doc)
                 xy[:, :, k + 1 :] = xy[:, :, k, None]
+                if M:
+                    ens[k + 1 :] = ens[k]
                 break
-        if s.grid_placement == "forecast":
-            self._place(xy, vehicles, values)
+        shift = self._place(xy, vehicles, values) if s.grid_placement == "forecast" else None
         cells = np.stack(self.grid.nearest_cell(xy[:, T, :, 0], xy[:, T, :, 1]), axis=-1)
         rings = relax = None
         if M:  # the calibrated ring prior at the search-interval boundaries (t0 ...)
-            ens = xy[:, per:, 1:]
-            rings = ring_pmf(ens, cells[:, 1:], s.cell_size_m, self.grid.nx + self.grid.ny - 1)
-            relax = relax_factors(ens, s.cell_size_m)
-            xy = np.ascontiguousarray(xy[:, :per])
+            rings, relax = ensemble_rings(
+                ens[1:], np.zeros((E, 2)) if shift is None else shift,
+                np.ascontiguousarray(cells[:, 1:]), s.cell_size_m,
+                self.grid.nx + self.grid.ny - 1,
+            )
         # Each episode's arrays are contiguous views of its row of the batch.
         return _Batch(s, values, self.times_s, xy, cells, draws, vehicles, T, requests, words,
                       rings, relax)
