@@ -610,8 +610,18 @@ def lattice_uniforms(n: int, shift: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     far more evenly than ``n`` independent draws (quasi-Monte Carlo). ``shift``: two
     uniforms. A particle filter whose cloud is built from such points has no chance holes
     where independent draws leave some, for the same number of particles."""
+    a, b = _lattice(n)
+    return (a + shift[0]) % 1.0, (b + shift[1]) % 1.0
+
+
+@lru_cache(maxsize=16)
+def _lattice(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The unshifted lattice ``(i / n, i phi mod 1)`` (read-only, cached)."""
     i = np.arange(n, dtype=np.float64)
-    return (i / n + shift[0]) % 1.0, (i * _GOLDEN + shift[1]) % 1.0
+    a, b = i / n, (i * _GOLDEN) % 1.0
+    a.setflags(write=False)
+    b.setflags(write=False)
+    return a, b
 
 
 def weighted_histogram(
