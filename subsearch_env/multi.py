@@ -255,14 +255,8 @@ class MultiSonarEnv(ParallelEnv):
 
     ## Version History
 
-    * v1: a calibrated benchmark. The ``benchmark`` preset places each episode's search
-      area on the drift forecast (``grid_placement="forecast"``), integrates the drift at
-      the search interval for the targets and the filter alike, covers 12 h (24 steps)
-      with weaker deep currents, and observes a particle-filter belief
-      (``belief_mode="particle"``, lattice-sampled clouds). ``belief`` is now the
-      probability of each cell (it sums to 1 - ``outside``) and the new ``outside`` key
-      is the belief's probability that the target is off the grid. The Poisson belief
-      gains ``poisson_form="ensemble"`` (calibrated by the episode's drift ensemble).
+    * v1: the calibrated benchmark of ``SubSearchEnv`` v1 (its version history): a
+      forecast-placed search area, a particle-filter belief, the ``outside`` key.
     * v0: initial version.
     """
 
