@@ -277,6 +277,10 @@ class EpisodeBank:
         self._stochastic = scenario.diffusivity_m2s > 0 or scenario.perturbation_correlation_s > 0
         self._ensemble = scenario.belief_mode == "poisson" and scenario.poisson_form == "ensemble"
         self._no_noise = np.random.default_rng(0)  # required by the drift, never drawn from
+        # With stochastic forcing the forecast particle runs apart, in the same model
+        # without its noise (the forecast is the unperturbed path).
+        self._forecast_drift = DriftModel(scenario.replace(
+            diffusivity_m2s=0.0, perturbation_correlation_s=0.0)) if self._stochastic else None
         self._entropy = [0] * n_streams
         self._next = [0] * n_streams
         self._batch = [1] * n_streams
@@ -400,11 +404,21 @@ class EpisodeBank:
         n_times = len(self.times_s)
         xy = np.empty((E, per, n_times, 2))
         ens = np.empty((n_times, E * M, 2)) if M else None  # the ensemble, time-major
-        n_main = E * per
+        forecast = None
+        if self._stochastic:  # (one episode) the targets drift with noise, the forecast not
+            main = np.arange(per * E) % per != per - 1
+            forecast = state.take(~main)
+            state = state.take(main) if not M else DriftState.concatenate(
+                [state.take(main), state.take(np.arange(per * E, len(state)))])
+        n_main = E * (per if forecast is None else per - 1)
 
         def sample(k: int) -> None:
             pos = state.position
-            xy[:, :, k] = pos[:n_main, :2].reshape(E, per, 2)
+            if forecast is None:
+                xy[:, :, k] = pos[:n_main, :2].reshape(E, per, 2)
+            else:
+                xy[:, : per - 1, k] = pos[:n_main, :2].reshape(E, per - 1, 2)
+                xy[:, per - 1, k] = forecast.position[:, :2]
             if M:
                 ens[k] = pos[n_main:, :2]
 
@@ -412,9 +426,11 @@ class EpisodeBank:
         run = self.drift._run  # what advance() does after its argument checks
         for k, dts in enumerate(self._substeps, start=1):
             run(state, dts, noise_rng)
+            if forecast is not None:
+                self._forecast_drift._run(forecast, dts, self._no_noise)
             sample(k)
-            if state.resting.all():  # nothing moves or draws any more (drift module doc)
-                xy[:, :, k + 1 :] = xy[:, :, k, None]
+            if forecast is None and state.resting.all():  # nothing moves or draws any more
+                xy[:, :, k + 1 :] = xy[:, :, k, None]  # (drift module doc)
                 if M:
                     ens[k + 1 :] = ens[k]
                 break

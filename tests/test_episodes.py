@@ -100,10 +100,18 @@ def _ref_episode(bank: EpisodeBank, entropy: int, j: int):
     st = _ref_state(bank.drift, ep, bank.n_targets + 1, rng)
     st.perturbation[-1] = 0.0
     draws = rng.random((t.horizon_steps, bank.n_targets, bank.n_sonars))
-    xy = [st.position[:, :2].copy()]
+    if t.diffusivity_m2s > 0 or t.perturbation_correlation_s > 0:
+        # the targets drift with the noise of the episode stream, the forecast without any
+        quiet = DriftModel(ep.replace(diffusivity_m2s=0.0, perturbation_correlation_s=0.0))
+        parts = [(st.take(np.arange(bank.n_targets)), bank.drift, rng),
+                 (st.take([bank.n_targets]), quiet, np.random.default_rng(0))]
+    else:
+        parts = [(st, bank.drift, rng)]
+    xy = [np.concatenate([p.position[:, :2] for p, _, _ in parts])]
     for gap in np.diff(bank.times_s):
-        bank.drift.advance(st, float(gap), rng)
-        xy.append(st.position[:, :2].copy())
+        for part, model, gen in parts:
+            model.advance(part, float(gap), gen)
+        xy.append(np.concatenate([p.position[:, :2] for p, _, _ in parts]))
     xy = np.stack(xy, axis=1)  # (particles, times, 2)
     if t.grid_placement == "forecast":  # the search area centred on the forecast's path
         path = xy[-1, 1:]
@@ -305,3 +313,18 @@ def test_initial_states_are_validated():
         model.initial_states([ep, ep.replace(latitude_deg=40.0)], 2, [rng, rng])
     with pytest.raises(ValueError, match="not a Scenario"):
         model.initial_states([ep, "benchmark"], 2, [rng, rng])
+
+
+def test_forecast_has_no_noise_when_the_drift_has_some():
+    """With diffusion and a correlated perturbation the targets' paths are noisy, but the
+    forecast (the Poisson prior's centre) is the unperturbed path: the same as in the model
+    without the noise."""
+    noisy = _bank("benchmark", 1, 1, n_streams=1, diffusivity_m2s=0.1,
+                  perturbation_correlation_s=3600.0)
+    quiet = _bank("benchmark", 1, 1, n_streams=1)
+    for bank in (noisy, quiet):
+        bank.seed(0, 7)
+    for _ in range(3):
+        a, b = noisy.next(0), quiet.next(0)
+        np.testing.assert_allclose(a.forecast_xy, b.forecast_xy, rtol=0, atol=1e-9)
+        assert not np.allclose(a.targets_xy, b.targets_xy)
