@@ -44,6 +44,7 @@ __all__ = [
     "PPOPolicy",
     "export_sb3",
     "load_network",
+    "observation_options",
     "save_network",
 ]
 
@@ -51,6 +52,32 @@ FORMAT = "subsearch-ppo/1"
 PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
 PRETRAINED: dict[int, str] = {1: "ppo-benchmark.pt", 4: "ppo-benchmark-k4.pt"}
 """Shipped weights by number of sonars, in ``agents/pretrained/`` (each with its card)."""
+
+
+OBSERVATION_OPTIONS = ("forecast_steps",)
+"""Env options that only add observation keys (they change no episode): a policy trained with
+one needs it in the env it plays in (:func:`observation_options`)."""
+
+
+def pretrained_path(n_sonars: int) -> Path | None:
+    """The shipped weights for ``n_sonars`` sonars, or None if there are none."""
+    name = PRETRAINED.get(int(n_sonars))
+    return None if name is None else PRETRAINED_DIR / name
+
+
+def observation_options(path: str | os.PathLike[str] | None = None,
+                        n_sonars: int = 1) -> dict[str, Any]:
+    """The observation-only env options (:data:`OBSERVATION_OPTIONS`, e.g.
+    ``forecast_steps``) that the policy at ``path`` (default: the shipped one for
+    ``n_sonars``) was trained with, read from its model card; ``{}`` for an SB3 zip or a
+    missing file. ``subsearch evaluate`` adds them to the env of ``ppo`` only: they add
+    observation keys and change no episode (the forecast uses its own fixed draws)."""
+    path = pretrained_path(n_sonars) if path is None else Path(path)
+    if path is None or path.suffix == ".zip" or not card_path(path).is_file():
+        return {}
+    card = json.loads(card_path(path).read_text(encoding="utf-8"))
+    overrides = card.get("env", {}).get("overrides", {})
+    return {k: overrides[k] for k in OBSERVATION_OPTIONS if k in overrides}
 
 
 def card_path(weights: str | os.PathLike[str]) -> Path:

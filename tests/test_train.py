@@ -160,3 +160,22 @@ def test_shipped_policy_loads_and_acts(weights):
         assert set(make_policy("ppo", env=env).act(obs, infos)) == set(env.agents)
     assert {key: list(s.shape) for key, s in space.spaces.items()} == card["observation_space"]
     assert np.isfinite(float(next(iter(net.parameters())).sum()))
+
+
+def test_behaviour_cloning_warm_start_imitates_greedy(tmp_path):
+    """--bc-steps: the policy is fitted to greedy before PPO (which then runs as usual)."""
+    from train.ppo import greedy_rollouts
+
+    a = _args(tmp_path / "bc", bc_steps=512, bc_epochs=3, total_timesteps=512,
+              set=SHORT + ["forecast_steps=2"])
+    obs, actions, masks, returns = greedy_rollouts(a, 256)
+    assert len(actions) == 256 and set(obs) >= {"belief", "forecast", "position"}
+    assert masks[np.arange(256), actions].all() and np.isfinite(returns).all()
+    res = train(a)
+    stats = json.loads((res.out / "bc.json").read_text())
+    assert stats["bc/samples"] == 512 and 0.0 <= stats["bc/agreement"] <= 1.0
+    assert res.num_timesteps >= 512
+    env = SubSearchEnv(scenario="benchmark", horizon_steps=12, forecast_steps=2)
+    assert _play(make_policy("ppo", env=env, path=res.policy), env) == 12
+    with pytest.raises(ValueError, match="bc_steps"):
+        train(_args(tmp_path / "bc4", bc_steps=8, sonars=4))

@@ -85,7 +85,8 @@ REFERENCE = "greedy"
 #: Names shown in tables and plots: the oracle uses hidden information (the target's path).
 LABELS = {"oracle": "oracle (perfect information, bound)"}
 N_RESAMPLES = 4000
-_ENV_OPTIONS = ("action_mode", "reward_mode", "travel_cost", "equipment", "n_targets")
+_ENV_OPTIONS = ("action_mode", "reward_mode", "travel_cost", "equipment", "n_targets",
+                "forecast_steps")
 _FLOAT_DIGITS = 10
 
 
@@ -179,6 +180,10 @@ def play(
     ``seeds``; returns its :class:`EpisodeRecords`. ``overrides``: scenario fields and env
     options (e.g. ``equipment``); ``on_episode`` is called once per finished episode."""
     env_kw = _make_env_kwargs(action_mode, travel_cost, overrides)
+    if policy == "ppo":  # the observation options it was trained with (change no episode)
+        from agents.ppo import observation_options
+
+        env_kw.update(observation_options((policy_kwargs or {}).get("path"), sonars))
     if sonars == 1:
         return _play_vector(policy, seeds, scenario, env_kw, policy_kwargs or {}, batch,
                             on_episode)

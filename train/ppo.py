@@ -115,6 +115,15 @@ class Args:
     """Held-out validation episodes (deterministic policy)."""
     resume: bool = False
     """Continue from OUT/checkpoint.zip with its step count (same arguments otherwise)."""
+    bc_steps: int = 0
+    """Behaviour cloning warm start (K = 1 only): before PPO, play this many agent steps of
+    the greedy baseline on training episodes and fit the policy to greedy's actions
+    (cross-entropy) and the value to the discounted returns it got (MSE); 0: none. PPO is
+    the last stage either way (train.ppo.behaviour_clone)."""
+    bc_epochs: int = 8
+    """Passes over the greedy data in the behaviour cloning stage."""
+    bc_learning_rate: float = 1e-3
+    """Adam learning rate of the behaviour cloning stage."""
     threads: int = 1
     """Threads of torch and of the env's numba kernels (0: their defaults). 1 is fastest
     here: a batch of 64 envs is too small for threads to pay off, and two thread pools
@@ -141,6 +150,10 @@ def check_args(a: Args) -> None:
         raise ValueError(f"algo={a.algo!r} is not one of ['ppo', 'maskable']")
     if a.eval_every < 0 or a.threads < 0:
         raise ValueError("eval_every and threads must be >= 0")
+    if a.bc_steps < 0 or a.bc_epochs < 1:
+        raise ValueError("bc_steps must be >= 0 and bc_epochs >= 1")
+    if a.bc_steps and a.sonars > 1:
+        raise ValueError(f"bc_steps={a.bc_steps}: behaviour cloning is for sonars=1 only")
     if not 0.0 < a.gamma <= 1.0:
         raise ValueError(f"gamma={a.gamma!r}: expected a number in (0, 1]")
 
@@ -238,6 +251,109 @@ def validate(net, a: Args, seeds: list[int]) -> dict[str, float]:
             live &= ~done
     env.close()
     return {"success_rate": float(success.mean()), "mean_return": float(ret.mean())}
+
+
+# ---------------------------------------------------------------------------------------
+# behaviour cloning warm start (--bc-steps)
+# ---------------------------------------------------------------------------------------
+BC_SEED_TAG = 0xBC
+
+
+def greedy_rollouts(a: Args, n_steps: int) -> tuple[dict[str, np.ndarray], np.ndarray,
+                                                     np.ndarray, np.ndarray]:
+    """Play the greedy baseline (:mod:`agents.greedy`) for about ``n_steps`` agent steps on
+    ``a.num_envs`` training streams (seeds in the training range, a stream of their own):
+    the observations, greedy's actions, the action masks and the discounted returns
+    (``a.gamma``; an episode cut by the end of the data is bootstrapped with 0)."""
+    from agents import EnvSpec, make_policy
+    from subsearch_env import SubSearchVectorEnv
+    from subsearch_env.vector import AutoresetMode
+
+    B = a.num_envs
+    T = max(1, math.ceil(n_steps / B))
+    env = SubSearchVectorEnv(B, autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs(a))
+    spec = EnvSpec.of(env)
+    policies = [make_policy("greedy", env=env, spec=spec, index=b) for b in range(B)]
+    base = TRAIN_SEED_BASE + int(np.random.SeedSequence([int(a.seed), BC_SEED_TAG])
+                                 .generate_state(1)[0] & 0x7FFFFFFF)
+    obs, info = env.reset(seed=[base + b for b in range(B)])
+    every = np.ones((B, env.single_action_space.n), dtype=bool)
+    keys = list(obs)
+    O = {k: np.empty((T, *v.shape), dtype=np.float32) for k, v in obs.items()}
+    A = np.empty((T, B), dtype=np.int64)
+    M = np.empty((T, B, env.single_action_space.n), dtype=bool)
+    R = np.empty((T, B))
+    D = np.empty((T, B), dtype=bool)
+    for t in range(T):
+        for k in keys:
+            O[k][t] = obs[k]
+        M[t] = info.get("action_mask", every)
+        A[t] = [policies[b].act({k: obs[k][b] for k in keys}, None) for b in range(B)]
+        obs, r, term, trunc, info = env.step(A[t])
+        R[t], D[t] = r, term | trunc
+        for b in np.flatnonzero(D[t]):
+            policies[b].reset()
+    env.close()
+    G = np.zeros((T, B))
+    acc = np.zeros(B)
+    for t in range(T - 1, -1, -1):
+        acc = R[t] + a.gamma * acc * ~D[t]
+        G[t] = acc
+    flat = {k: v.reshape(T * B, *v.shape[2:]) for k, v in O.items()}
+    return flat, A.reshape(-1), M.reshape(T * B, -1), G.reshape(-1).astype(np.float32)
+
+
+def behaviour_clone(model, a: Args, log=None) -> dict[str, float]:
+    """Warm start: fit ``model``'s policy to greedy's actions (cross-entropy) and its value
+    to greedy's discounted returns (MSE, weight ``a.vf_coef``) on :func:`greedy_rollouts`
+    of ``a.bc_steps`` steps, ``a.bc_epochs`` passes in minibatches of ``a.batch_size``,
+    with the model's own Adam at ``a.bc_learning_rate``. PPO then starts from this policy
+    (an actor that acts like greedy and a critic that knows what greedy's states are worth,
+    so the first PPO updates do not wreck the actor). Returns the last epoch's losses and
+    the agreement with greedy."""
+    import torch
+
+    obs, actions, masks, returns = greedy_rollouts(a, a.bc_steps)
+    n = len(actions)
+    policy = model.policy
+    for g in policy.optimizer.param_groups:
+        g["lr"] = a.bc_learning_rate
+    rng = np.random.default_rng(a.seed)
+    maskable = a.algo == "maskable"
+    stats: dict[str, float] = {}
+    policy.set_training_mode(True)
+    for epoch in range(a.bc_epochs):
+        order = rng.permutation(n)
+        tot = {"bc/policy_loss": 0.0, "bc/value_loss": 0.0, "bc/agreement": 0.0}
+        for start in range(0, n, a.batch_size):
+            idx = order[start : start + a.batch_size]
+            ob = {k: torch.as_tensor(v[idx]) for k, v in obs.items()}
+            act = torch.as_tensor(actions[idx])
+            kw = {"action_masks": masks[idx]} if maskable else {}
+            values, log_prob, _ = policy.evaluate_actions(ob, act, **kw)
+            pi_loss = -log_prob.mean()
+            v_loss = torch.nn.functional.mse_loss(values.flatten(),
+                                                  torch.as_tensor(returns[idx]))
+            loss = pi_loss + a.vf_coef * v_loss
+            policy.optimizer.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(policy.parameters(), a.max_grad_norm)
+            policy.optimizer.step()
+            with torch.no_grad():
+                dist = policy.get_distribution(ob, **kw) if maskable else \
+                    policy.get_distribution(ob)
+                agree = (dist.distribution.probs.argmax(-1) == act).float().mean()
+            w = len(idx) / n
+            tot["bc/policy_loss"] += w * float(pi_loss.detach())
+            tot["bc/value_loss"] += w * float(v_loss.detach())
+            tot["bc/agreement"] += w * float(agree)
+        stats = tot
+        if log is not None:
+            log(f"behaviour cloning epoch {epoch + 1}/{a.bc_epochs}: "
+                + ", ".join(f"{k[3:]} {v:.4f}" for k, v in tot.items()))
+    policy.set_training_mode(False)
+    stats["bc/samples"] = float(n)
+    return stats
 
 
 # ---------------------------------------------------------------------------------------
@@ -474,6 +590,12 @@ def train(a: Args, extra_callbacks: list | None = None) -> TrainResult:
             verbose=0,
         )
     (out / "args.json").write_text(json.dumps(asdict(a), indent=2) + "\n")
+    bc_stats = None
+    if a.bc_steps and not a.resume:
+        t_bc = time.perf_counter()
+        bc_stats = behaviour_clone(model, a, log=lambda m: print(m, file=sys.stderr))
+        bc_stats["bc/wall_s"] = round(time.perf_counter() - t_bc, 1)
+        (out / "bc.json").write_text(json.dumps(bc_stats, indent=2) + "\n")
     venv.seed(train_seeds(a.seed, model.num_timesteps))
     model._last_obs = None  # reset the env with the new seeds at learn()
 
