@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     for i, d in enumerate(a.logdirs):
         label = a.label[i] if i < len(a.label) else str(d)
         data = scalars(d)
-        for ax, (tag, _) in zip(axes, TAGS):
+        for ax, (tag, _) in zip(axes, TAGS, strict=True):
             if tag in data:
                 steps, values = data[tag]
                 ax.plot(steps, values, marker="o" if tag.startswith("eval") else None,
@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     for j, r in enumerate(a.reference):
         name = a.reference_label[j] if j < len(a.reference_label) else f"reference {r:.3f}"
         axes[0].axhline(r, ls="--", color=f"C{len(a.logdirs) + j}", label=name)
-    for ax, (_, title) in zip(axes, TAGS):
+    for ax, (_, title) in zip(axes, TAGS, strict=True):
         ax.set_xlabel("agent steps")
         ax.set_title(title)
         ax.grid(alpha=0.3)

@@ -279,14 +279,14 @@ def greedy_rollouts(a: Args, n_steps: int) -> tuple[dict[str, np.ndarray], np.nd
     obs, info = env.reset(seed=[base + b for b in range(B)])
     every = np.ones((B, env.single_action_space.n), dtype=bool)
     keys = list(obs)
-    O = {k: np.empty((T, *v.shape), dtype=np.float32) for k, v in obs.items()}
+    Obs = {k: np.empty((T, *v.shape), dtype=np.float32) for k, v in obs.items()}
     A = np.empty((T, B), dtype=np.int64)
     M = np.empty((T, B, env.single_action_space.n), dtype=bool)
     R = np.empty((T, B))
     D = np.empty((T, B), dtype=bool)
     for t in range(T):
         for k in keys:
-            O[k][t] = obs[k]
+            Obs[k][t] = obs[k]
         M[t] = info.get("action_mask", every)
         A[t] = [policies[b].act({k: obs[k][b] for k in keys}, None) for b in range(B)]
         obs, r, term, trunc, info = env.step(A[t])
@@ -299,7 +299,7 @@ def greedy_rollouts(a: Args, n_steps: int) -> tuple[dict[str, np.ndarray], np.nd
     for t in range(T - 1, -1, -1):
         acc = R[t] + a.gamma * acc * ~D[t]
         G[t] = acc
-    flat = {k: v.reshape(T * B, *v.shape[2:]) for k, v in O.items()}
+    flat = {k: v.reshape(T * B, *v.shape[2:]) for k, v in Obs.items()}
     return flat, A.reshape(-1), M.reshape(T * B, -1), G.reshape(-1).astype(np.float32)
 
 
