@@ -179,3 +179,25 @@ def test_behaviour_cloning_warm_start_imitates_greedy(tmp_path):
     assert _play(make_policy("ppo", env=env, path=res.policy), env) == 12
     with pytest.raises(ValueError, match="bc_steps"):
         train(_args(tmp_path / "bc4", bc_steps=8, sonars=4))
+
+
+def test_team_policy_starts_from_a_single_sonar_policy(run, tmp_path):
+    """--init-policy: a K = 4 network starts as 4 copies of the single-sonar one."""
+    from sb3_contrib import MaskablePPO
+
+    from agents.ppo import load_network
+    from agents.sb3_features import policy_kwargs, settings_for
+    from train.ppo import init_from, make_train_env
+
+    a = _args(tmp_path / "k4", sonars=4, num_envs=2)
+    raw, venv = make_train_env(a)
+    model = MaskablePPO("MultiInputPolicy", venv, n_steps=8, batch_size=16, device="cpu",
+                        policy_kwargs=policy_kwargs(settings=settings_for(raw)))
+    assert "features_extractor.net.head.0.weight" in init_from(model, run.policy)
+    one, _ = load_network(run.policy)
+    obs = venv.reset()
+    team = {k: torch.as_tensor(np.asarray(v, dtype=np.float32)) for k, v in obs.items()}
+    alone = {k: (v[:, 0] if k == "position" else v) for k, v in team.items()}
+    with torch.no_grad():
+        torch.testing.assert_close(model.policy.extract_features(team),  # shared extractor
+                                   one.features_extractor.net(alone))

@@ -115,6 +115,11 @@ class Args:
     """Held-out validation episodes (deterministic policy)."""
     resume: bool = False
     """Continue from OUT/checkpoint.zip with its step count (same arguments otherwise)."""
+    init_policy: str = ""
+    """Start from the safe weights (.pt + .json card) of a trained policy: every parameter of
+    the same shape is copied; a K-sonar policy started from a single-sonar one gets zero
+    weights on the other sonars' offsets, so it starts as K copies of that policy
+    (train.ppo.init_from). Empty: a fresh network."""
     bc_steps: int = 0
     """Behaviour cloning warm start (K = 1 only): before PPO, play this many agent steps of
     the greedy baseline on training episodes and fit the policy to greedy's actions
@@ -356,6 +361,45 @@ def behaviour_clone(model, a: Args, log=None) -> dict[str, float]:
     return stats
 
 
+def init_from(model, path: str) -> list[str]:
+    """Copy the parameters of the safe policy at ``path`` into ``model``'s SB3 policy (see
+    ``Args.init_policy``); returns the names copied with a widened input (the first feature
+    layer of a team policy started from a single-sonar one). Other shape mismatches raise
+    ValueError."""
+    import torch
+
+    from agents.ppo import load_network
+
+    src_net, _ = load_network(path)
+    src = src_net.state_dict()
+    s_old, s_new = src_net.settings, model.policy.features_extractor.net.settings
+    widened = []
+    with torch.no_grad():
+        for name, t in model.policy.state_dict(keep_vars=True).items():
+            key = name[3:] if name.startswith(("pi_features_extractor.",
+                                               "vf_features_extractor.")) else name
+            if key not in src:
+                raise ValueError(f"--init-policy {path!r}: no parameter {key!r}")
+            v = src[key]
+            if v.shape == t.shape:
+                t.copy_(v)
+                continue
+            extra = 2 * (s_new.n_positions - s_old.n_positions)
+            if key != "features_extractor.net.head.0.weight" or v.shape[0] != t.shape[0] \
+                    or t.shape[1] - v.shape[1] != extra or extra <= 0:
+                raise ValueError(f"--init-policy {path!r}: {key!r} has shape "
+                                 f"{tuple(v.shape)}, this network {tuple(t.shape)}")
+            # columns: local view, coarse view, own position (2), then the offsets of the
+            # other sonars (the new ones: zero), then the vector keys
+            n_vec = 2 + sum(s_old.vector_dims)
+            cut = v.shape[1] - n_vec + 2
+            t.zero_()
+            t[:, :cut] = v[:, :cut]
+            t[:, cut + extra :] = v[:, cut:]
+            widened.append(name)
+    return widened
+
+
 # ---------------------------------------------------------------------------------------
 # saving
 # ---------------------------------------------------------------------------------------
@@ -590,6 +634,8 @@ def train(a: Args, extra_callbacks: list | None = None) -> TrainResult:
             verbose=0,
         )
     (out / "args.json").write_text(json.dumps(asdict(a), indent=2) + "\n")
+    if a.init_policy and not a.resume:
+        init_from(model, a.init_policy)
     bc_stats = None
     if a.bc_steps and not a.resume:
         t_bc = time.perf_counter()
