@@ -227,8 +227,19 @@ class PPOPolicy:
         iy = torch.clamp((pos[:, 1] * self.spec.ny).floor().long(), 0, self.spec.ny - 1)
         return self._masks[ix + self.spec.nx * iy]
 
+    def _check_keys(self, observation: Mapping[str, Any]) -> None:
+        s = self.net.settings
+        missing = sorted(set(s.map_keys + s.vector_keys) - set(observation))
+        if missing:
+            opts = self.card.get("env", {}).get("overrides", {})
+            hint = {k: opts[k] for k in OBSERVATION_OPTIONS if k in opts}
+            raise KeyError(f"the observation lacks {missing}, which this policy was trained "
+                           f"with: make the env with {hint or 'the options of its model card'}"
+                           " (subsearch evaluate adds them itself)")
+
     def act_batch(self, observations: Mapping[str, Any]) -> np.ndarray:
         """(N,) int64 actions of a batch of observations (arrays with a leading axis)."""
+        self._check_keys(observations)
         t = observation_tensors(observations, batch=True)
         return self.net.act(t, self._mask(t["position"])).numpy()
 
@@ -236,6 +247,7 @@ class PPOPolicy:
         """Gymnasium: an int; PettingZoo team (dict agent -> observation): dict agent -> int.
         ``info`` is not read."""
         if "belief" in observation:
+            self._check_keys(observation)
             t = observation_tensors(observation, batch=False)
             return int(self.net.act(t, self._mask(t["position"]))[0])
         agents = list(observation)
