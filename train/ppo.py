@@ -125,6 +125,9 @@ class Args:
     the greedy baseline on training episodes and fit the policy to greedy's actions
     (cross-entropy) and the value to the discounted returns it got (MSE); 0: none. PPO is
     the last stage either way (train.ppo.behaviour_clone)."""
+    bc_policy: str = "greedy"
+    """Teacher of the behaviour cloning stage: a name of agents.POLICIES that sees only what
+    the network sees ('greedy' or 'greedy-discounted'; never 'oracle')."""
     bc_epochs: int = 8
     """Passes over the greedy data in the behaviour cloning stage."""
     bc_learning_rate: float = 1e-3
@@ -157,6 +160,10 @@ def check_args(a: Args) -> None:
         raise ValueError("eval_every and threads must be >= 0")
     if a.bc_steps < 0 or a.bc_epochs < 1:
         raise ValueError("bc_steps must be >= 0 and bc_epochs >= 1")
+    if a.bc_policy not in ("greedy", "greedy-discounted", "sweep", "expanding-square",
+                           "sector"):
+        raise ValueError(f"bc_policy={a.bc_policy!r}: expected a belief or pattern policy "
+                         "(greedy, greedy-discounted, sweep, expanding-square, sector)")
     if a.bc_steps and a.sonars > 1:
         raise ValueError(f"bc_steps={a.bc_steps}: behaviour cloning is for sonars=1 only")
     if not 0.0 < a.gamma <= 1.0:
@@ -266,7 +273,7 @@ BC_SEED_TAG = 0xBC
 
 def greedy_rollouts(a: Args, n_steps: int) -> tuple[dict[str, np.ndarray], np.ndarray,
                                                      np.ndarray, np.ndarray]:
-    """Play the greedy baseline (:mod:`agents.greedy`) for about ``n_steps`` agent steps on
+    """Play the teacher ``a.bc_policy`` (default greedy, :mod:`agents.greedy`) for about ``n_steps`` agent steps on
     ``a.num_envs`` training streams (seeds in the training range, a stream of their own):
     the observations, greedy's actions, the action masks and the discounted returns
     (``a.gamma``; an episode cut by the end of the data is bootstrapped with 0)."""
@@ -278,7 +285,7 @@ def greedy_rollouts(a: Args, n_steps: int) -> tuple[dict[str, np.ndarray], np.nd
     T = max(1, math.ceil(n_steps / B))
     env = SubSearchVectorEnv(B, autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs(a))
     spec = EnvSpec.of(env)
-    policies = [make_policy("greedy", env=env, spec=spec, index=b) for b in range(B)]
+    policies = [make_policy(a.bc_policy, env=env, spec=spec, index=b) for b in range(B)]
     base = TRAIN_SEED_BASE + int(np.random.SeedSequence([int(a.seed), BC_SEED_TAG])
                                  .generate_state(1)[0] & 0x7FFFFFFF)
     obs, info = env.reset(seed=[base + b for b in range(B)])
