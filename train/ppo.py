@@ -273,10 +273,11 @@ BC_SEED_TAG = 0xBC
 
 def greedy_rollouts(a: Args, n_steps: int) -> tuple[dict[str, np.ndarray], np.ndarray,
                                                      np.ndarray, np.ndarray]:
-    """Play the teacher ``a.bc_policy`` (default greedy, :mod:`agents.greedy`) for about ``n_steps`` agent steps on
-    ``a.num_envs`` training streams (seeds in the training range, a stream of their own):
-    the observations, greedy's actions, the action masks and the discounted returns
-    (``a.gamma``; an episode cut by the end of the data is bootstrapped with 0)."""
+    """Play the teacher ``a.bc_policy`` (default greedy, :mod:`agents.greedy`) for about
+    ``n_steps`` agent steps on ``a.num_envs`` training streams (seeds in the training
+    range, a stream of their own): the observations, the teacher's actions, the action
+    masks and the discounted returns (``a.gamma``; an episode cut by the end of the data
+    is bootstrapped with 0)."""
     from agents import EnvSpec, make_policy
     from subsearch_env import SubSearchVectorEnv
     from subsearch_env.vector import AutoresetMode
