@@ -159,7 +159,7 @@ def test_shipped_policy_loads_and_acts(weights):
         obs, infos = env.reset(seed=0)
         assert set(make_policy("ppo", env=env).act(obs, infos)) == set(env.agents)
     assert {key: list(s.shape) for key, s in space.spaces.items()} == card["observation_space"]
-    assert np.isfinite(float(next(iter(net.parameters())).sum()))
+    assert np.isfinite(float(next(iter(net.parameters())).detach().sum()))
 
 
 def test_behaviour_cloning_warm_start_imitates_greedy(tmp_path):
