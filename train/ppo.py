@@ -733,6 +733,8 @@ TRAIN = Subcommand(
           subsearch train --out runs/k1 --total-timesteps 1000000 --resume
           subsearch train --out runs/k4 --sonars 4 --num-envs 16 --net crop=13
           subsearch train --out runs/plain --algo ppo --net coarse_frame=grid
+          subsearch train --out runs/k1-bc --set forecast_steps=2 --bc-steps 49152
+          subsearch train --out runs/k4 --sonars 4 --set forecast_steps=2 --init-policy P.pt
           subsearch evaluate --policies greedy,ppo --ppo-path runs/k1/policy.pt
         """
     ),
