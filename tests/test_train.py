@@ -159,4 +159,45 @@ def test_shipped_policy_loads_and_acts(weights):
         obs, infos = env.reset(seed=0)
         assert set(make_policy("ppo", env=env).act(obs, infos)) == set(env.agents)
     assert {key: list(s.shape) for key, s in space.spaces.items()} == card["observation_space"]
-    assert np.isfinite(float(next(iter(net.parameters())).sum()))
+    assert np.isfinite(float(next(iter(net.parameters())).detach().sum()))
+
+
+def test_behaviour_cloning_warm_start_imitates_greedy(tmp_path):
+    """--bc-steps: the policy is fitted to greedy before PPO (which then runs as usual)."""
+    from train.ppo import greedy_rollouts
+
+    a = _args(tmp_path / "bc", bc_steps=512, bc_epochs=3, total_timesteps=512,
+              set=SHORT + ["forecast_steps=2"])
+    obs, actions, masks, returns = greedy_rollouts(a, 256)
+    assert len(actions) == 256 and set(obs) >= {"belief", "forecast", "position"}
+    assert masks[np.arange(256), actions].all() and np.isfinite(returns).all()
+    res = train(a)
+    stats = json.loads((res.out / "bc.json").read_text())
+    assert stats["bc/samples"] == 512 and 0.0 <= stats["bc/agreement"] <= 1.0
+    assert res.num_timesteps >= 512
+    env = SubSearchEnv(scenario="benchmark", horizon_steps=12, forecast_steps=2)
+    assert _play(make_policy("ppo", env=env, path=res.policy), env) == 12
+    with pytest.raises(ValueError, match="bc_steps"):
+        train(_args(tmp_path / "bc4", bc_steps=8, sonars=4))
+
+
+def test_team_policy_starts_from_a_single_sonar_policy(run, tmp_path):
+    """--init-policy: a K = 4 network starts as 4 copies of the single-sonar one."""
+    from sb3_contrib import MaskablePPO
+
+    from agents.ppo import load_network
+    from agents.sb3_features import policy_kwargs, settings_for
+    from train.ppo import init_from, make_train_env
+
+    a = _args(tmp_path / "k4", sonars=4, num_envs=2)
+    raw, venv = make_train_env(a)
+    model = MaskablePPO("MultiInputPolicy", venv, n_steps=8, batch_size=16, device="cpu",
+                        policy_kwargs=policy_kwargs(settings=settings_for(raw)))
+    assert "features_extractor.net.head.0.weight" in init_from(model, run.policy)
+    one, _ = load_network(run.policy)
+    obs = venv.reset()
+    team = {k: torch.as_tensor(np.asarray(v, dtype=np.float32)) for k, v in obs.items()}
+    alone = {k: (v[:, 0] if k == "position" else v) for k, v in team.items()}
+    with torch.no_grad():
+        torch.testing.assert_close(model.policy.extract_features(team),  # shared extractor
+                                   one.features_extractor.net(alone))

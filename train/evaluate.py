@@ -178,6 +178,10 @@ def play(
     ``seeds``; returns its :class:`EpisodeRecords`. ``overrides``: scenario fields and env
     options (e.g. ``equipment``); ``on_episode`` is called once per finished episode."""
     env_kw = _make_env_kwargs(action_mode, travel_cost, overrides)
+    if policy == "ppo":  # the observation options it was trained with (change no episode)
+        from agents.ppo import observation_options
+
+        env_kw.update(observation_options((policy_kwargs or {}).get("path"), sonars))
     if sonars == 1:
         return _play_vector(policy, seeds, scenario, env_kw, policy_kwargs or {}, batch,
                             on_episode)
