@@ -79,7 +79,8 @@ __all__ = [
 ]
 
 DEFAULT_POLICIES = (
-    "greedy", "greedy-discounted", "sweep", "expanding-square", "sector", "random", "oracle",
+    "greedy", "greedy-discounted", "sweep", "expanding-square", "sector", "random", "ppo",
+    "oracle",
 )
 REFERENCE = "greedy"
 #: Names shown in tables and plots: the oracle uses hidden information (the target's path).
