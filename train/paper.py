@@ -949,19 +949,34 @@ def table2_section() -> list[str]:
 # ---------------------------------------------------------------------------------------
 def run_policies(out: Path, episodes: int, seed: int, bar,
                  figures: bool = True) -> dict[str, Any]:
+    import json
+
     from agents import POLICIES
+    from agents.ppo import card_path, pretrained_path
+    from subsearch_env.scenario import load_scenario
     from train.evaluate import DEFAULT_POLICIES, evaluate
 
-    names = [n for n in (*DEFAULT_POLICIES, "oracle", "ppo") if n in POLICIES]
-    names = [n for n in names if n != "ppo"]  # a learned policy needs a trained model file
-    res = {}
+    # a learned policy plays where a shipped model of its team size fits the case's grid
+    grid = list(load_scenario("paper-sinking").grid_shape)
+    names = [n for n in dict.fromkeys((*DEFAULT_POLICIES, "oracle")) if n in POLICIES]
+    res, learned, unfit = {}, [], {}
     for k in (1, 3):
-        ev = evaluate("paper-sinking", names, episodes=episodes, seed=seed, sonars=k)
+        path = pretrained_path(k)
+        fits = False
+        if path is not None and path.is_file():
+            net = json.loads(card_path(path).read_text())["network"]
+            fits = [net["nx"], net["ny"]] == grid
+            if not fits:
+                unfit[k] = (net["nx"], net["ny"])
+        here = names if fits else [n for n in names if n != "ppo"]
+        if fits:
+            learned.append(k)
+        ev = evaluate("paper-sinking", here, episodes=episodes, seed=seed, sonars=k)
         if figures:
             ev.write(plot_path=out / f"policies_{k}.png")
         res[k] = ev
         bar.update(1)
-    return dict(runs=res, names=names, learned="ppo" in POLICIES)
+    return dict(runs=res, names=names, learned=learned, unfit=unfit, grid=grid)
 
 
 def policies_section(res: dict[str, Any]) -> list[str]:
@@ -990,8 +1005,18 @@ def policies_section(res: dict[str, Any]) -> list[str]:
         f"{100 * d[0]:+.1f} [{100 * d[1]:+.1f}, {100 * d[2]:+.1f}] pp against greedy: "
         + ("the paper's choice of greedy costs nothing measurable here." if d[1] <= 0 <= d[2]
            else ("greedy is beaten here." if d[1] > 0 else "greedy is the best of them.")),
-        "Learned policies: " + ("evaluated above." if res["learned"] else
-                                "none shipped yet (no `ppo` policy in `agents.POLICIES`)."),
+        "Learned policies: " + (
+            "the shipped `ppo` policy ("
+            + ", ".join(f"{k} sonar{'s' if k > 1 else ''}" for k in res["learned"])
+            + ") is in the table above. It was trained on `benchmark`, not on this case (a "
+            "different drift, the paper's Poisson belief instead of the particle filter it "
+            "saw): read it as a policy played outside its training distribution."
+            if res["learned"] else
+            "not evaluated: " + ("; ".join(
+                f"the shipped {k}-sonar `ppo` was trained on `benchmark`'s {nx} x {ny} grid, "
+                f"this case has {res['grid'][0]} x {res['grid'][1]} cells"
+                for k, (nx, ny) in res["unfit"].items()) if res["unfit"] else
+                "none shipped for these team sizes (`agents/pretrained/`)") + "."),
         "",
     ]
     return lines
