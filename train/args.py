@@ -153,6 +153,18 @@ def check_plot_format(path: Path | None) -> None:
         )
 
 
+def report_paths(json_path: Path | None, markdown: Path | None, plot: Path | None,
+                 markdown_option: str, plot_option: str) -> tuple[Path | None, Path | None]:
+    """The Markdown and figure paths of a command that writes ``--json FILE``: the ones given,
+    or FILE.md and FILE.png beside the JSON; every path checked (its folder exists, it is not
+    a folder, the figure's format is one matplotlib writes)."""
+    if json_path is not None:
+        markdown = markdown or json_path.with_suffix(".md")
+        plot = plot or json_path.with_suffix(".png")
+    for path, option in ((json_path, "--json"), (markdown, markdown_option), (plot, plot_option)):
+        check_output_path(path, option)
+    check_plot_format(plot)
+    return markdown, plot
 
 
 # ---------------------------------------------------------------------------------------

@@ -809,16 +809,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """``subsearch calibration``."""
-    from train.args import check_output_path as _check_output_path
-    from train.args import check_plot_format as _check_plot_format
+    from train.args import report_paths
 
-    md, png = args.md, args.png
-    if args.json is not None:
-        md = md or args.json.with_suffix(".md")
-        png = png or args.json.with_suffix(".png")
-    for path, opt in ((args.json, "--json"), (md, "--md"), (png, "--png")):
-        _check_output_path(path, opt)
-    _check_plot_format(png)
+    md, png = report_paths(args.json, args.md, args.png, "--md", "--png")
     result = calibrate(
         args.scenario, args.policy, episodes=args.episodes, seed=args.seed,
         sonars=args.sonars, overrides=dict(args.overrides), n_bins=args.bins,

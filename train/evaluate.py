@@ -55,12 +55,11 @@ import numpy as np
 
 from train.args import (
     Subcommand,
-    check_output_path,
-    check_plot_format,
     dedent,
     integer,
     parse_override,
     positive_int,
+    report_paths,
     unit_interval,
 )
 
@@ -664,13 +663,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """``subsearch evaluate``."""
-    markdown, plot = args.markdown, args.plot
-    if args.json is not None:
-        markdown = markdown or args.json.with_suffix(".md")
-        plot = plot or args.json.with_suffix(".png")
-    for path, opt in ((args.json, "--json"), (markdown, "--markdown"), (plot, "--plot")):
-        check_output_path(path, opt)
-    check_plot_format(plot)
+    markdown, plot = report_paths(args.json, args.markdown, args.plot, "--markdown", "--plot")
     overrides = dict(args.overrides)
     if args.equipment is not None:
         overrides["equipment"] = [args.equipment] * args.sonars
