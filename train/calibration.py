@@ -330,12 +330,9 @@ def collect_looks(
     """Play ``policy`` on ``episodes`` seeded episodes (the evaluation harness's seeds) and
     record every look and snapshot (:class:`Looks`). ``overrides``: scenario fields and env
     options (``action_mode``, ``equipment``, ...)."""
-    from train.evaluate import episode_seeds
+    from train.evaluate import check_run, episode_seeds
 
-    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
-        raise ValueError(f"episodes={episodes!r}: expected an integer >= 1")
-    if isinstance(sonars, bool) or not isinstance(sonars, (int, np.integer)) or sonars < 1:
-        raise ValueError(f"sonars={sonars!r}: expected an integer >= 1")
+    check_run(episodes, sonars)
     env_kw = dict(overrides or {})
     if int(env_kw.get("n_targets", 1)) != 1:
         raise ValueError(f"n_targets={env_kw['n_targets']!r}: calibration plays one target")
@@ -684,22 +681,9 @@ class Calibration:
 
     def write(self, json_path=None, markdown_path=None, plot_path=None) -> list[Path]:
         """Write the requested outputs atomically; returns the paths written."""
-        from subsearch_env.plots import atomic_output, save_figure
+        from train.evaluate import write_report
 
-        written = []
-        for path, text in ((json_path, self.to_json), (markdown_path, self.markdown)):
-            if path is None:
-                continue
-            body = text()
-            with atomic_output(path) as tmp:
-                Path(tmp).write_text(body, encoding="utf-8")
-            written.append(Path(path))
-        if plot_path is not None:
-            save_figure(self.figure(), plot_path)
-            written.append(Path(plot_path))
-        return written
-
-
+        return write_report(self, json_path, markdown_path, plot_path)
 
 
 def calibrate(

@@ -64,6 +64,8 @@ from train.args import (
 )
 
 __all__ = [
+    "check_run",
+    "write_report",
     "EVALUATE",
     "DEFAULT_POLICIES",
     "EpisodeRecords",
@@ -488,21 +490,33 @@ class Evaluation:
         plot_path: str | os.PathLike[str] | None = None,
     ) -> list[Path]:
         """Write the requested outputs atomically; returns the paths written."""
-        from subsearch_env.plots import atomic_output, save_figure
+        return write_report(self, json_path, markdown_path, plot_path)
 
-        written = []
-        for path, text in ((json_path, self.to_json), (markdown_path, self.markdown)):
-            if path is None:
-                continue
-            body = text()
-            with atomic_output(path) as tmp:
-                Path(tmp).write_text(body, encoding="utf-8")
-            written.append(Path(path))
-        if plot_path is not None:
-            save_figure(self.figure(), plot_path)
-            written.append(Path(plot_path))
-        return written
 
+def check_run(episodes: Any, sonars: Any) -> None:
+    """A ValueError unless ``episodes`` and ``sonars`` are integers >= 1."""
+    for name, value in (("episodes", episodes), ("sonars", sonars)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            raise ValueError(f"{name}={value!r}: expected an integer >= 1")
+
+
+def write_report(report: Any, json_path=None, markdown_path=None, plot_path=None) -> list[Path]:
+    """Write a report's ``to_json()``, ``markdown()`` and ``figure()`` to the paths given
+    (atomically); returns the paths written."""
+    from subsearch_env.plots import atomic_output, save_figure
+
+    written = []
+    for path, text in ((json_path, report.to_json), (markdown_path, report.markdown)):
+        if path is None:
+            continue
+        body = text()
+        with atomic_output(path) as tmp:
+            Path(tmp).write_text(body, encoding="utf-8")
+        written.append(Path(path))
+    if plot_path is not None:
+        save_figure(report.figure(), plot_path)
+        written.append(Path(plot_path))
+    return written
 
 def evaluate(
     scenario: Any = "benchmark",
@@ -525,10 +539,7 @@ def evaluate(
     from subsearch_env.gym_env import CORE_OPTIONS
     from subsearch_env.scenario import Scenario, load_scenario
 
-    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
-        raise ValueError(f"episodes={episodes!r}: expected an integer >= 1")
-    if isinstance(sonars, bool) or not isinstance(sonars, (int, np.integer)) or sonars < 1:
-        raise ValueError(f"sonars={sonars!r}: expected an integer >= 1")
+    check_run(episodes, sonars)
     names = list(dict.fromkeys(policies))
     for name in names:
         if not is_policy_name(name):
