@@ -389,9 +389,7 @@ class SearchCore:
             out = hist.reshape(-1, self.n_cells)
             if self.n_targets == 1:
                 return out
-            alive = ~self.found
-            per = out.reshape(self.n_envs, self.n_targets, -1) * alive[..., None]
-            return per.sum(axis=1) / np.maximum(alive.sum(axis=1), 1)[:, None]
+            return self._mean_over_alive(out.reshape(self.n_envs, self.n_targets, -1))
         prior = self._poisson_inputs(self.time_s + k * s.step_s)
         if self.fixed_time:  # the rows k steps on (the kernel clips at the horizon)
             prior = prior._replace(pmf_index=self.steps + k, centre_index=self.steps + k)
@@ -418,9 +416,7 @@ class SearchCore:
         belief's sum."""
         out = self.outside
         if self.particle and self.n_targets > 1:
-            alive = ~self.found
-            per = out.reshape(self.n_envs, self.n_targets) * alive
-            out = per.sum(axis=1) / np.maximum(alive.sum(axis=1), 1)
+            out = self._mean_over_alive(out.reshape(self.n_envs, self.n_targets))
         return out.astype(np.float32).reshape(self.n_envs, 1)
 
     def _belief_out(self, every_row: bool) -> BeliefOut:
@@ -451,12 +447,18 @@ class SearchCore:
         if self._combined is not None:
             self._combine()
 
+    def _mean_over_alive(self, per_target: np.ndarray) -> np.ndarray:
+        """(B, ...) the mean of (B, T, ...) per-target values over each env's undetected
+        targets (0 where every target was found)."""
+        alive = ~self.found
+        weights = alive.reshape(alive.shape + (1,) * (per_target.ndim - 2))
+        n = np.maximum(alive.sum(axis=1), 1).reshape((-1,) + (1,) * (per_target.ndim - 2))
+        return (per_target * weights).sum(axis=1) / n
+
     def _combine(self) -> None:
         """The observed belief with several particle-filtered targets: their mean over the
         undetected ones."""
-        alive = ~self.found
-        n = np.maximum(alive.sum(axis=1, keepdims=True), 1)
-        self._combined[:] = (self.target_belief * alive[..., None]).sum(axis=1) / n
+        self._combined[:] = self._mean_over_alive(self.target_belief)
 
     def _after_particle_update(self, ess: np.ndarray) -> None:
         """Resample the filters whose ESS fell low (each env from its own stream); refresh
