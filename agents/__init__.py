@@ -18,12 +18,17 @@ facts of the env in an :class:`EnvSpec`). The same policy plays the Gymnasium en
 | `ppo`               | a trained network (:mod:`agents.ppo`): the shipped policy, or        |
 |                     | ``path=`` a weights file (``.pt`` + ``.json`` card, safe) or an SB3  |
 |                     | ``.zip`` (unpickled: trusted files only)                             |
+| `planner`           | beam search for the best whole path on the belief's own particle     |
+|                     | cloud: what a belief-based policy can reach (reads the env's model)  |
 | `oracle`            | HIDDEN INFORMATION, evaluation only: the perfect-information bound   |
 
 ``oracle`` is the one exception to "sees only what a learned policy sees": it reads the
 episode's true target trajectory from the env (``make_policy("oracle", env=env)``; in a vector
 env ``index=b`` names the sub-environment) and is shown everywhere as
 "oracle (perfect information, bound)" (:data:`agents.oracle.LABEL`).
+
+``planner`` (:mod:`agents.planner`) sees no hidden information but reads the belief's
+particle cloud from the env's core, so it is built with ``env=`` (and ``index=``) too.
 
 ``ppo`` imports torch when it is built, not when ``agents`` is imported.
 
@@ -40,6 +45,7 @@ from .base import EnvSpec, Policy, SearchPolicy, TeamView
 from .greedy import DiscountedGreedyPolicy, GreedyPolicy, RandomPolicy
 from .oracle import OraclePolicy
 from .patterns import ExpandingSquarePolicy, SectorPolicy, SweepPolicy
+from .planner import PlannerPolicy
 
 
 def _ppo(spec: EnvSpec, **kwargs: Any) -> Policy:
@@ -57,6 +63,7 @@ POLICIES: dict[str, Any] = {
     "sector": SectorPolicy,
     "random": RandomPolicy,
     "ppo": _ppo,
+    "planner": PlannerPolicy,
     "oracle": OraclePolicy,
 }
 """Policy classes (or factories) by name; each is built as ``cls(spec, **kwargs)``."""
@@ -82,6 +89,7 @@ __all__ = [
     "ExpandingSquarePolicy",
     "GreedyPolicy",
     "OraclePolicy",
+    "PlannerPolicy",
     "Policy",
     "RandomPolicy",
     "SearchPolicy",
@@ -100,8 +108,9 @@ def make_policy(
     an explicit :class:`EnvSpec`; ``kwargs`` go to the policy's constructor. ``name`` may
     also be ``PREFIX:PATH`` (:data:`LOADERS`), e.g. ``"rllib:runs/rllib/checkpoint"``.
 
-    A policy with hidden information (``oracle``) also gets ``env`` and ``index`` (the
-    sub-environment of a vector env it plays); the others get neither."""
+    A policy that reads the env (``oracle``: hidden information; ``planner``: the belief's
+    model) also gets ``env`` and ``index`` (the sub-environment of a vector env it plays);
+    the others get neither."""
     if not is_policy_name(name):
         raise ValueError(
             f"policy={name!r} is not one of {sorted(POLICIES)} nor PREFIX:PATH with a "
@@ -113,7 +122,7 @@ def make_policy(
         spec = EnvSpec.of(env)
     if name in POLICIES:
         cls = POLICIES[name]
-        if getattr(cls, "hidden_information", False):
+        if getattr(cls, "hidden_information", False) or getattr(cls, "needs_env", False):
             return cls(spec, env=env, index=index, **kwargs)
         return cls(spec, **kwargs)
     prefix, _, path = name.partition(":")

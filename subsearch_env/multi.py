@@ -44,20 +44,23 @@ def position_order(n_sonars: int) -> np.ndarray:
     return np.array([[k] + [j for j in range(n_sonars) if j != k] for k in range(n_sonars)])
 
 
-def agent_observation_space(core: SearchCore, target_channels: bool = False) -> spaces.Dict:
+def check_flag(name: str, value: object) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name}={value!r}: expected true or false")
+    return bool(value)
+
+
+def agent_observation_space(core: SearchCore, target_channels: bool = False,
+                            agent_index: bool = False) -> spaces.Dict:
     """One agent's observation space: the shared spaces with K positions, plus the optional
-    (T, nx*ny) ``target_belief``."""
+    (T, nx*ny) ``target_belief`` and (K,) ``agent``."""
     space = observation_space(core, n_positions=core.n_sonars)
+    extra = {}
     if target_channels:
-        space = spaces.Dict(
-            {
-                **space.spaces,
-                "target_belief": spaces.Box(
-                    0.0, 1.0, (core.n_targets, core.n_cells), np.float32
-                ),
-            }
-        )
-    return space
+        extra["target_belief"] = spaces.Box(0.0, 1.0, (core.n_targets, core.n_cells), np.float32)
+    if agent_index:
+        extra["agent"] = spaces.Box(0.0, 1.0, (core.n_sonars,), np.float32)
+    return spaces.Dict({**space.spaces, **extra}) if extra else space
 
 
 class TeamObserver:
@@ -67,13 +70,17 @@ class TeamObserver:
     a team); ``position`` (B, K, K, 2): row 0 the agent's own cell centre, then the others'
     by index (normalised as :func:`~subsearch_env.spaces.normalised_positions`); ``time``
     (B, K, 1): as :func:`~subsearch_env.spaces.elapsed_fraction`; with ``target_channels``,
-    ``target_belief`` (B, K, T, C): each target's belief, zero once it is found.
+    ``target_belief`` (B, K, T, C): each target's belief, zero once it is found; with
+    ``agent_index``, ``agent`` (B, K, K): one-hot of the agent's own index (what lets one
+    shared policy give sonars that start in one cell different roles).
     Fresh arrays every call; each agent's rows are its own memory.
     """
 
-    def __init__(self, core: SearchCore, target_channels: bool = False) -> None:
+    def __init__(self, core: SearchCore, target_channels: bool = False,
+                 agent_index: bool = False) -> None:
         self.core = core
         self.target_channels = target_channels
+        self.agent_index = agent_index
         self.order = position_order(core.n_sonars)
         iy, ix = np.divmod(np.arange(core.n_cells), core.nx)
         self._cell_xy = np.stack([(ix + 0.5) / core.nx, (iy + 0.5) / core.ny], axis=1).astype(
@@ -106,6 +113,8 @@ class TeamObserver:
             per = np.empty((B, K, c.n_targets, c.n_cells), dtype=np.float32)
             per[:] = (c.target_belief * ~c.found[..., None])[:, None]
             obs["target_belief"] = per
+        if self.agent_index:
+            obs["agent"] = np.broadcast_to(np.eye(K, dtype=np.float32), (B, K, K)).copy()
         return obs
 
 
@@ -194,9 +203,12 @@ class MultiSonarEnv(ParallelEnv):
     | `outside`       | (1,)       | 0   | 1   | belief's probability the target is off the grid|
     | `forecast`      | (nx*ny,)   | 0   | 1   | belief k steps ahead, no detection (optional)  |
     | `target_belief` | (T, nx*ny) | 0   | 1   | each target's belief, 0 once found (optional)  |
+    | `agent`         | (K,)       | 0   | 1   | one-hot of the agent's own index (optional)    |
 
     ``position`` row 0 is the agent's own sonar, rows 1..K-1 the others in index order.
-    ``target_belief`` is present only with ``target_channels=True``.
+    ``target_belief`` is present only with ``target_channels=True``, ``agent`` only with
+    ``agent_index=True`` (all sonars start in one cell, so without it one shared
+    deterministic policy moves them as one).
     ``belief`` is indexed by N_g = ix + nx * iy; ``reshape(ny, nx)`` gives rows from the
     south. Each target has its own Monte Carlo trajectory and its own filtered belief. With
     the Poisson belief the targets share the prior and the looks, so their beliefs coincide;
@@ -248,6 +260,7 @@ class MultiSonarEnv(ParallelEnv):
     | `reward_mode`     | `"sparse"`    | `"sparse"` or `"expected"`                            |
     | `travel_cost`     | `True`        | charge transit time in `cell` mode                    |
     | `target_channels` | `False`       | add the per-target `target_belief` observation        |
+    | `agent_index`     | `False`       | add the one-hot `agent` observation                   |
     | `max_cycles`      | `None`        | truncate after this many steps (None: the horizon)    |
     | `render_mode`     | `None`        | `"rgb_array"` or `"human"`                            |
     | `threads`         | `None`        | most threads of the kernels (`SUBSEARCH_THREADS`)     |
@@ -275,26 +288,26 @@ class MultiSonarEnv(ParallelEnv):
         *,
         equipment: str | list[str] | tuple[str, ...] | None = None,
         target_channels: bool = False,
+        agent_index: bool = False,
         max_cycles: int | None = None,
         render_mode: str | None = None,
         **kwargs: Any,
     ) -> None:
         check_render_mode(render_mode, self.metadata["render_modes"])
-        if not isinstance(target_channels, (bool, np.bool_)):
-            raise ValueError(f"target_channels={target_channels!r}: expected true or false")
+        self.target_channels = check_flag("target_channels", target_channels)
+        self.agent_index = check_flag("agent_index", agent_index)
         self.max_cycles = check_max_cycles(max_cycles)
         self.core = build_team_core(1, n_sonars, n_targets, scenario, equipment, kwargs)
         self.scenario = self.core.scenario
         self.n_sonars = K = self.core.n_sonars
         self.n_targets = self.core.n_targets
-        self.target_channels = bool(target_channels)
         self.render_mode = render_mode
         self.possible_agents = agent_names(K)
         self.agents: list[str] = []
-        self._observe = TeamObserver(self.core, self.target_channels)
+        self._observe = TeamObserver(self.core, self.target_channels, self.agent_index)
         self._move = self.core.action_mode == "move"
         self.observation_spaces = {
-            a: agent_observation_space(self.core, self.target_channels)
+            a: agent_observation_space(self.core, self.target_channels, self.agent_index)
             for a in self.possible_agents
         }
         self.action_spaces = {a: action_space(self.core) for a in self.possible_agents}

@@ -37,6 +37,7 @@ from .multi import (
     TeamObserver,
     agent_observation_space,
     build_team_core,
+    check_flag,
     check_max_cycles,
 )
 from .render import render_frame
@@ -55,7 +56,7 @@ class ParameterSharingVecEnv(VecEnv):
         n_teams: number of multi-sonar environments stepped as one batch.
         n_sonars: K, sonars per team.
         n_targets: T, targets per team.
-        scenario, equipment, target_channels, max_cycles, **kwargs: as
+        scenario, equipment, target_channels, agent_index, max_cycles, **kwargs: as
             :class:`~subsearch_env.multi.MultiSonarEnv` (core options, scenario overrides).
         render_mode: ``None`` or ``"rgb_array"`` (``get_images``: slot i shows its team).
     """
@@ -71,24 +72,25 @@ class ParameterSharingVecEnv(VecEnv):
         *,
         equipment: str | list[str] | tuple[str, ...] | None = None,
         target_channels: bool = False,
+        agent_index: bool = False,
         max_cycles: int | None = None,
         render_mode: str | None = None,
         **kwargs: Any,
     ) -> None:
         check_render_mode(render_mode, self.metadata["render_modes"])
-        if not isinstance(target_channels, (bool, np.bool_)):
-            raise ValueError(f"target_channels={target_channels!r}: expected true or false")
+        target_channels = check_flag("target_channels", target_channels)
+        agent_index = check_flag("agent_index", agent_index)
         self.max_cycles = check_max_cycles(max_cycles)
         self.core = build_team_core(n_teams, n_sonars, n_targets, scenario, equipment, kwargs)
         c = self.core
         self.n_teams, self.n_sonars = c.n_envs, c.n_sonars
         self.render_mode = render_mode
-        self._observe = TeamObserver(c, bool(target_channels))
+        self._observe = TeamObserver(c, target_channels, agent_index)
         self._actions: np.ndarray | None = None
         self._seeded = False
         super().__init__(
             c.n_envs * c.n_sonars,
-            agent_observation_space(c, bool(target_channels)),
+            agent_observation_space(c, target_channels, agent_index),
             action_space(c),
         )
 

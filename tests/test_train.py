@@ -164,11 +164,11 @@ def test_shipped_policy_loads_and_acts(weights):
 
 def test_behaviour_cloning_warm_start_imitates_greedy(tmp_path):
     """--bc-steps: the policy is fitted to greedy before PPO (which then runs as usual)."""
-    from train.ppo import greedy_rollouts
+    from train.ppo import teacher_rollouts
 
     a = _args(tmp_path / "bc", bc_steps=512, bc_epochs=3, total_timesteps=512,
               set=SHORT + ["forecast_steps=2"])
-    obs, actions, masks, returns = greedy_rollouts(a, 256)
+    obs, actions, masks, returns = teacher_rollouts(a, 256)
     assert len(actions) == 256 and set(obs) >= {"belief", "forecast", "position"}
     assert masks[np.arange(256), actions].all() and np.isfinite(returns).all()
     res = train(a)
@@ -177,8 +177,38 @@ def test_behaviour_cloning_warm_start_imitates_greedy(tmp_path):
     assert res.num_timesteps >= 512
     env = SubSearchEnv(scenario="benchmark", horizon_steps=12, forecast_steps=2)
     assert _play(make_policy("ppo", env=env, path=res.policy), env) == 12
-    with pytest.raises(ValueError, match="bc_steps"):
-        train(_args(tmp_path / "bc4", bc_steps=8, sonars=4))
+    with pytest.raises(ValueError, match="bc_policy='oracle'"):
+        train(_args(tmp_path / "bc-oracle", bc_steps=8, bc_policy="oracle"))
+
+
+def test_team_behaviour_cloning_takes_the_team_teachers_joint_actions(tmp_path):
+    """K > 1: the samples are the team teacher's joint actions in the adapter PPO trains
+    on, every sonar one sample; with agent_index the sonars' observations differ (one-hot
+    ``agent``) though they start in one cell, and the trained policy plays the team env."""
+    from subsearch_env import parallel_env
+    from train.ppo import bc_seed, teacher_rollouts
+
+    sets = SHORT + ["agent_index=true"]
+    a = _args(tmp_path / "bc-team", sonars=3, num_envs=2, bc_steps=72, bc_epochs=2,
+              total_timesteps=96, set=sets)
+    obs, actions, masks, returns = teacher_rollouts(a, 72)
+    assert len(actions) == 72 and obs["agent"].shape == (72, 3)
+    np.testing.assert_array_equal(obs["agent"][:3], np.eye(3))
+    # team 0 (slots 0-2) plays the parallel env's episode of its seed, greedy's joint plan
+    env = parallel_env(n_sonars=3, scenario="benchmark", horizon_steps=12, agent_index=True)
+    first, _ = env.reset(seed=bc_seed(a.seed))
+    greedy, ob, t = make_policy("greedy", env=env), first, 0
+    while env.agents:
+        acts = greedy.act(ob, {})
+        assert [acts[n] for n in env.possible_agents] == actions[t * 6 : t * 6 + 3].tolist()
+        np.testing.assert_array_equal(ob["sonar_1"]["position"], obs["position"][t * 6 + 1])
+        ob, *_ = env.step(acts)
+        t += 1
+    assert masks[np.arange(72), actions].all() and np.isfinite(returns).all()
+    res = train(a)
+    assert json.loads((res.out / "bc.json").read_text())["bc/samples"] == 72
+    pol = make_policy("ppo", env=env, path=res.policy)
+    assert set(pol.act(first, {})) == set(env.possible_agents)
 
 
 def test_team_policy_starts_from_a_single_sonar_policy(run, tmp_path):

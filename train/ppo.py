@@ -121,13 +121,16 @@ class Args:
     weights on the other sonars' offsets, so it starts as K copies of that policy
     (train.ppo.init_from). Empty: a fresh network."""
     bc_steps: int = 0
-    """Behaviour cloning warm start (K = 1 only): before PPO, play this many agent steps of
-    the greedy baseline on training episodes and fit the policy to greedy's actions
-    (cross-entropy) and the value to the discounted returns it got (MSE); 0: none. PPO is
-    the last stage either way (train.ppo.behaviour_clone)."""
+    """Behaviour cloning warm start: before PPO, play this many agent steps of the teacher
+    (--bc-policy) on training episodes and fit the policy to its actions (cross-entropy) and
+    the value to the discounted returns it got (MSE); 0: none. K > 1: the team teacher's
+    joint actions, every sonar a sample. PPO is the last stage either way
+    (train.ppo.behaviour_clone)."""
     bc_policy: str = "greedy"
-    """Teacher of the behaviour cloning stage: a name of agents.POLICIES that sees only what
-    the network sees ('greedy' or 'greedy-discounted'; never 'oracle')."""
+    """Teacher of the behaviour cloning stage, one of train.ppo.BC_TEACHERS: greedy,
+    greedy-discounted, planner (beam search on the belief's own particle cloud: it reads
+    the env's model, never the target; agents.planner), or an IAMSAR pattern. Never the
+    oracle."""
     bc_epochs: int = 8
     """Passes over the greedy data in the behaviour cloning stage."""
     bc_learning_rate: float = 1e-3
@@ -140,6 +143,10 @@ class Args:
     """Show a progress bar with the env-steps/s (stderr)."""
     tensorboard: bool = True
     """Write TensorBoard logs to OUT/tb."""
+
+
+BC_TEACHERS = ("greedy", "greedy-discounted", "planner", "sweep", "expanding-square", "sector")
+"""Teachers of ``--bc-policy``: never the oracle, which knows the target's path."""
 
 
 def overrides_of(items: list[Any]) -> dict[str, Any]:
@@ -160,12 +167,9 @@ def check_args(a: Args) -> None:
         raise ValueError("eval_every and threads must be >= 0")
     if a.bc_steps < 0 or a.bc_epochs < 1:
         raise ValueError("bc_steps must be >= 0 and bc_epochs >= 1")
-    if a.bc_policy not in ("greedy", "greedy-discounted", "sweep", "expanding-square",
-                           "sector"):
-        raise ValueError(f"bc_policy={a.bc_policy!r}: expected a belief or pattern policy "
-                         "(greedy, greedy-discounted, sweep, expanding-square, sector)")
-    if a.bc_steps and a.sonars > 1:
-        raise ValueError(f"bc_steps={a.bc_steps}: behaviour cloning is for sonars=1 only")
+    if a.bc_policy not in BC_TEACHERS:
+        raise ValueError(f"bc_policy={a.bc_policy!r} is not one of {list(BC_TEACHERS)} (the "
+                         "policies that see no hidden information)")
     if not 0.0 < a.gamma <= 1.0:
         raise ValueError(f"gamma={a.gamma!r}: expected a number in (0, 1]")
 
@@ -271,54 +275,92 @@ def validate(net, a: Args, seeds: list[int]) -> dict[str, float]:
 BC_SEED_TAG = 0xBC
 
 
-def greedy_rollouts(a: Args, n_steps: int) -> tuple[dict[str, np.ndarray], np.ndarray,
-                                                     np.ndarray, np.ndarray]:
-    """Play the teacher ``a.bc_policy`` (default greedy, :mod:`agents.greedy`) for about
-    ``n_steps`` agent steps on ``a.num_envs`` training streams (seeds in the training
-    range, a stream of their own): the observations, the teacher's actions, the action
-    masks and the discounted returns (``a.gamma``; an episode cut by the end of the data
-    is bootstrapped with 0)."""
-    from agents import EnvSpec, make_policy
-    from subsearch_env import SubSearchVectorEnv
-    from subsearch_env.vector import AutoresetMode
-
-    B = a.num_envs
-    T = max(1, math.ceil(n_steps / B))
-    env = SubSearchVectorEnv(B, autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs(a))
-    spec = EnvSpec.of(env)
-    policies = [make_policy(a.bc_policy, env=env, spec=spec, index=b) for b in range(B)]
-    base = TRAIN_SEED_BASE + int(np.random.SeedSequence([int(a.seed), BC_SEED_TAG])
+def bc_seed(seed: int) -> int:
+    """The seed of the first behaviour-cloning stream (training range, a stream of its own)."""
+    return TRAIN_SEED_BASE + int(np.random.SeedSequence([int(seed), BC_SEED_TAG])
                                  .generate_state(1)[0] & 0x7FFFFFFF)
-    obs, info = env.reset(seed=[base + b for b in range(B)])
-    every = np.ones((B, env.single_action_space.n), dtype=bool)
+
+
+def teacher_rollouts(a: Args, n_steps: int) -> tuple[dict[str, np.ndarray], np.ndarray,
+                                                      np.ndarray, np.ndarray]:
+    """Play the teacher ``a.bc_policy`` (default greedy, :mod:`agents.greedy`) for about
+    ``n_steps`` agent steps on ``a.num_envs`` training streams (teams when K > 1; seeds in
+    the training range, a stream of their own), in the env PPO trains on: the observations
+    of every agent, the teacher's actions (K > 1: the team's joint plan, e.g. greedy's
+    assignment), the action masks and the discounted returns (``a.gamma``; an episode cut by
+    the end of the data is bootstrapped with 0)."""
+    from agents import EnvSpec, make_policy
+
+    base = bc_seed(a.seed)
+    K = a.sonars
+    if K == 1:
+        from subsearch_env import SubSearchVectorEnv
+        from subsearch_env.vector import AutoresetMode
+
+        env = SubSearchVectorEnv(a.num_envs, autoreset_mode=AutoresetMode.SAME_STEP,
+                                 **env_kwargs(a))
+        obs, info = env.reset(seed=[base + b for b in range(a.num_envs)])
+        n_actions = env.single_action_space.n
+        every = np.ones((a.num_envs, n_actions), dtype=bool)
+
+        def step(actions):
+            obs, r, term, trunc, info = env.step(actions)
+            return obs, info.get("action_mask", every), r, term | trunc
+
+        mask = info.get("action_mask", every)
+    else:
+        from subsearch_env.sb3_multi import ParameterSharingVecEnv
+
+        env = ParameterSharingVecEnv(n_teams=a.num_envs, n_sonars=K, **env_kwargs(a))
+        env.seed(base)  # team b: base + b K (the adapter's seeding)
+        obs = env.reset()
+        n_actions = env.action_space.n
+
+        def step(actions):
+            obs, r, done, _ = env.step(actions)
+            return obs, env.action_masks(), r, done
+
+        mask = env.action_masks()
+    spec = EnvSpec.of(env)
+    teams = a.num_envs
+    policies = [make_policy(a.bc_policy, env=env, spec=spec, index=b) for b in range(teams)]
+    slots = teams * K
+    T = max(1, math.ceil(n_steps / slots))
     keys = list(obs)
+    names = [f"sonar_{k}" for k in range(K)]
     Obs = {k: np.empty((T, *v.shape), dtype=np.float32) for k, v in obs.items()}
-    A = np.empty((T, B), dtype=np.int64)
-    M = np.empty((T, B, env.single_action_space.n), dtype=bool)
-    R = np.empty((T, B))
-    D = np.empty((T, B), dtype=bool)
+    A = np.empty((T, slots), dtype=np.int64)
+    M = np.empty((T, slots, n_actions), dtype=bool)
+    R = np.empty((T, slots))
+    D = np.empty((T, slots), dtype=bool)
     for t in range(T):
         for k in keys:
             Obs[k][t] = obs[k]
-        M[t] = info.get("action_mask", every)
-        A[t] = [policies[b].act({k: obs[k][b] for k in keys}, None) for b in range(B)]
-        obs, r, term, trunc, info = env.step(A[t])
-        R[t], D[t] = r, term | trunc
-        for b in np.flatnonzero(D[t]):
+        M[t] = mask
+        for b in range(teams):
+            if K == 1:
+                A[t, b] = policies[b].act({k: obs[k][b] for k in keys}, None)
+            else:
+                team = {names[j]: {k: obs[k][b * K + j] for k in keys} for j in range(K)}
+                acts = policies[b].act(team, None)
+                A[t, b * K : (b + 1) * K] = [acts[n] for n in names]
+        obs, mask, R[t], D[t] = step(A[t])
+        for b in np.flatnonzero(D[t][::K]):
             policies[b].reset()
     env.close()
-    G = np.zeros((T, B))
-    acc = np.zeros(B)
+    G = np.zeros((T, slots))
+    acc = np.zeros(slots)
     for t in range(T - 1, -1, -1):
         acc = R[t] + a.gamma * acc * ~D[t]
         G[t] = acc
-    flat = {k: v.reshape(T * B, *v.shape[2:]) for k, v in Obs.items()}
-    return flat, A.reshape(-1), M.reshape(T * B, -1), G.reshape(-1).astype(np.float32)
+    flat = {k: v.reshape(T * slots, *v.shape[2:]) for k, v in Obs.items()}
+    return flat, A.reshape(-1), M.reshape(T * slots, -1), G.reshape(-1).astype(np.float32)
 
 
 def behaviour_clone(model, a: Args, log=None) -> dict[str, float]:
-    """Warm start: fit ``model``'s policy to greedy's actions (cross-entropy) and its value
-    to greedy's discounted returns (MSE, weight ``a.vf_coef``) on :func:`greedy_rollouts`
+    """Warm start: fit ``model``'s policy to the teacher's actions (cross-entropy) and its
+    value to the teacher's discounted returns (MSE, weight ``a.vf_coef``) on
+    :func:`teacher_rollouts`
     of ``a.bc_steps`` steps, ``a.bc_epochs`` passes in minibatches of ``a.batch_size``,
     with the model's own Adam at ``a.bc_learning_rate``. PPO then starts from this policy
     (an actor that acts like greedy and a critic that knows what greedy's states are worth,
@@ -326,7 +368,7 @@ def behaviour_clone(model, a: Args, log=None) -> dict[str, float]:
     the agreement with greedy."""
     import torch
 
-    obs, actions, masks, returns = greedy_rollouts(a, a.bc_steps)
+    obs, actions, masks, returns = teacher_rollouts(a, a.bc_steps)
     n = len(actions)
     policy = model.policy
     for g in policy.optimizer.param_groups:

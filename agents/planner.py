@@ -1,0 +1,206 @@
+"""A non-myopic searcher on the searchers' own model: beam search over whole paths.
+
+In this search problem the only observation that lets an episode go on is "not found yet".
+A policy that sees only the belief therefore follows, in every episode that continues, one
+path fixed in advance: the best such policy is the best **open-loop path** under the
+searchers' own prior, and its success rate is the most a belief-based policy can reach on
+a calibrated belief (``subsearch calibration``). ``planner`` approximates that path, so it
+measures how much room there is above greedy for any policy that sees what PPO sees; the
+``oracle`` (perfect information) measures something else.
+
+The objective. With the particle filter's cloud x_j (weights w_j) drifted on by the drift
+model to the end of each step i (cells c_j(i)), a path of cells s(1..H) succeeds with
+probability ``sum_j w_j (1 - prod_i (1 - q [c_j(i) = s(i)]))``: exact for this cloud,
+stationary or drifting, any q. Looks by several sonars multiply in the same way, so K sonars
+are planned one after another, sonar k on the weights the paths of sonars 0..k-1 leave
+(sequential, a heuristic for the joint plan).
+
+The search. A beam of ``width`` partial paths, expanded by the 9 moves each step (a move
+off the grid stays) and kept by value plus a look-ahead ``alpha * q * potential``, the
+belief left by the path blurred at 1, 3 and 9 cells (so that paths heading for the mass
+are kept while no look has found any yet); at most ``per_cell`` paths per end cell keep
+the beam spread. The best path by value (the look-ahead only orders the beam) is played
+from the first step; it is replanned only at a new episode (open-loop: module docstring).
+The settings were chosen on seeds 777 (40 episodes, 2026-12-17): width 64 gives the same
+value as 256 and 1,024 within 0.05 pp.
+
+The cloud read at reset is the belief's own state (``env.unwrapped.core``), not the
+target: this policy sees no hidden information, but it needs the env (``env=``) to read the
+model, and ``belief_mode="particle"``, ``move`` actions and one target.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy.ndimage import gaussian_filter
+
+from .base import EnvSpec, SearchPolicy, TeamView
+from .oracle import move_destinations
+
+__all__ = ["PlannerPolicy", "beam_path", "path_value"]
+
+SIGMAS = (1.0, 3.0, 9.0)
+
+
+def path_value(cells: np.ndarray, weights: np.ndarray, path: np.ndarray, q: float) -> float:
+    """Probability that the path finds the target: ``cells`` (H, N) each particle's cell at
+    the end of each step (``n_cells`` off the grid), ``weights`` (N,), ``path`` (H,) the
+    swept cell of each step."""
+    miss = np.ones(len(weights))
+    for i, s in enumerate(np.asarray(path).tolist()):
+        miss[cells[i] == s] *= 1.0 - q
+    return float(np.dot(weights, 1.0 - miss))
+
+
+def _rank_in_group(groups: np.ndarray) -> np.ndarray:
+    """For entries already in priority order: each one's rank among those of its group."""
+    order = np.lexsort((np.arange(len(groups)), groups))
+    g = groups[order]
+    start = np.r_[0, np.flatnonzero(g[1:] != g[:-1]) + 1]
+    rank_sorted = np.arange(len(g)) - np.repeat(start, np.diff(np.r_[start, len(g)]))
+    rank = np.empty_like(rank_sorted)
+    rank[order] = rank_sorted
+    return rank
+
+
+def beam_path(
+    cells: np.ndarray,
+    weights: np.ndarray,
+    here: int,
+    dest: np.ndarray,
+    shape: tuple[int, int],
+    q: float,
+    width: int = 64,
+    per_cell: int = 4,
+    alpha: float = 0.1,
+) -> tuple[np.ndarray, float]:
+    """Beam search for the path of moves from cell ``here`` that finds the most weight
+    (module docstring). ``dest`` (C, 9): the cell each move leads to; ``shape`` (ny, nx).
+    Returns the (H,) moves and the path's probability of finding the target."""
+    ny, nx = shape
+    C = ny * nx
+    H, N = cells.shape
+    pos = np.array([here], dtype=np.int64)
+    W = weights[None, :].astype(np.float64)
+    value = np.zeros(1)
+    moves = np.zeros((1, 0), dtype=np.int64)
+    for i in range(H):
+        B = len(pos)
+        flat = (np.arange(B)[:, None] * (C + 1) + cells[i][None, :]).ravel()
+        mass = np.bincount(flat, weights=W.ravel(), minlength=B * (C + 1)).reshape(B, C + 1)
+        d = dest[pos]  # (B, 9)
+        total = value[:, None] + q * np.take_along_axis(mass, d, axis=1)
+        grid = mass[:, :C].reshape(B, ny, nx)
+        potential = sum(
+            gaussian_filter(grid, sigma=(0, s, s), mode="constant") * (2 * np.pi * s * s)
+            for s in SIGMAS
+        ).reshape(B, C)
+        key = total + alpha * q * np.take_along_axis(potential, d, axis=1)
+        order = np.argsort(-key, axis=None, kind="stable")
+        end = d.ravel()[order]
+        order = order[_rank_in_group(end) < per_cell][:width]
+        parent, move = np.divmod(order, 9)
+        pos = d[parent, move]
+        hit = cells[i][None, :] == pos[:, None]
+        W = W[parent] * np.where(hit, 1.0 - q, 1.0)
+        value = total.ravel()[order]
+        moves = np.concatenate([moves[parent], move[:, None]], axis=1)
+    best = int(np.argmax(value))  # first maximum: the beam's order breaks ties
+    return moves[best], float(value[best])
+
+
+class PlannerPolicy(SearchPolicy):
+    """Open-loop beam search on the belief's own particle cloud (module docstring).
+
+    Args:
+        spec: the env's static facts.
+        env: the SubSearch env it plays (Gymnasium, vector or PettingZoo), whose
+            ``unwrapped.core`` holds the belief's particle cloud.
+        index: which sub-environment of a vector env (0 otherwise).
+        width: paths kept in the beam (>= 1).
+        per_cell: most paths kept that end in one cell (>= 1).
+        alpha: weight of the look-ahead that orders the beam (>= 0).
+    """
+
+    needs_env = True
+
+    def __init__(self, spec: EnvSpec, env: Any = None, index: int = 0, width: int = 64,
+                 per_cell: int = 4, alpha: float = 0.1) -> None:
+        super().__init__(spec)
+        if env is None:
+            raise ValueError("policy 'planner' reads the belief's particle cloud: pass env=")
+        self.core = getattr(env, "unwrapped", env).core
+        if not 0 <= int(index) < self.core.n_envs:
+            raise ValueError(f"index={index!r} is outside [0, {self.core.n_envs - 1}]")
+        if not self.core.particle:
+            raise ValueError("policy 'planner' needs belief_mode='particle' (the model it "
+                             f"plans on); this env has {self.core.scenario.belief_mode!r}")
+        if spec.action_mode != "move":
+            raise ValueError(f"policy 'planner' plays action_mode='move', not "
+                             f"{spec.action_mode!r}")
+        if self.core.n_targets != 1:
+            raise ValueError(f"policy 'planner' plans for one target, not "
+                             f"n_targets={self.core.n_targets}")
+        for name, v, lo in (("width", width, 1), ("per_cell", per_cell, 1)):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+                raise ValueError(f"{name}={v!r} is outside the allowed range [{lo}, inf)")
+        if not (isinstance(alpha, (int, float)) and np.isfinite(alpha) and alpha >= 0):
+            raise ValueError(f"alpha={alpha!r} is outside the allowed range [0, inf)")
+        self.index, self.width, self.per_cell, self.alpha = int(index), width, per_cell, alpha
+        self._dest = move_destinations(spec.nx, spec.ny)
+        self._seed = 0
+        self._moves: np.ndarray | None = None
+        self.planned_value: float | None = None  # the plan's probability of success
+
+    def _start_episode(self, seed: int | None = None) -> None:
+        self._moves = None
+        if seed is not None:
+            self._seed = int(seed)
+
+    def forecast_cells(self, steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """The belief's cloud drifted on through ``steps`` steps of t_i: (steps, N) cells
+        (``n_cells`` off the grid) and the (N,) weights. The drift's noise comes from the
+        policy's seed (``reset(seed)``)."""
+        core, b = self.core, self.index
+        N = core.n_particles
+        cloud = core.pf.state.rows(b * N, (b + 1) * N).copy()
+        rng = np.random.default_rng(self._seed)
+        cells = np.empty((steps, N), dtype=np.int64)
+        for i in range(steps):
+            core.drift.advance(cloud, core.scenario.step_s, rng)
+            lab = core.grid.label(cloud.position[:, 0], cloud.position[:, 1])
+            cells[i] = np.where(lab < 0, self.spec.n_cells, lab)
+        return cells, core.pf._w[b].copy()
+
+    def _plan_team(self, here: np.ndarray, steps: int) -> np.ndarray:
+        cells, w = self.forecast_cells(steps)
+        K = len(here)
+        moves = np.zeros((K, steps), dtype=np.int64)
+        left = w.copy()
+        for k in range(K):  # sonar k on the weight the others' paths leave
+            q = float(self.spec.q[k])
+            moves[k], _ = beam_path(cells, left, int(here[k]), self._dest,
+                                    (self.spec.ny, self.spec.nx), q, self.width,
+                                    self.per_cell, self.alpha)
+            pos = int(here[k])
+            for i in range(steps):
+                pos = int(self._dest[pos, moves[k, i]])
+                left[cells[i] == pos] *= 1.0 - q
+        self.planned_value = float(w.sum() - left.sum())
+        return moves
+
+    def plan(self, view: TeamView) -> np.ndarray:
+        step = int(round(view.time * self.spec.horizon_steps))  # steps already taken
+        left = self.spec.horizon_steps - step
+        K = len(view.cells)
+        if left <= 0:
+            return np.zeros(K, dtype=np.int64)
+        if self._moves is None:
+            self._moves = self._plan_team(view.cells, left)
+            self._first = step
+        i = step - self._first
+        if i >= self._moves.shape[1]:
+            return np.zeros(K, dtype=np.int64)
+        return self._moves[:, i].copy()

@@ -1,0 +1,123 @@
+"""Tests of the belief planner (agents/planner.py): its beam search against a brute force
+over every path, its plan against the cloud it reads, the env it needs, and that it plays
+the vector and team envs deterministically."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from agents import POLICIES, EnvSpec, make_policy
+from agents.oracle import move_destinations
+from agents.planner import PlannerPolicy, beam_path, path_value
+from subsearch_env import SubSearchEnv, SubSearchVectorEnv, parallel_env
+from train.evaluate import episode_seeds, play
+
+
+def _best_by_brute_force(cells, w, here, dest, q):
+    H = cells.shape[0]
+    best = -1.0
+    for seq in itertools.product(range(9), repeat=H):
+        pos, path = here, []
+        for m in seq:
+            pos = dest[pos, m]
+            path.append(pos)
+        best = max(best, path_value(cells, w, np.array(path), q))
+    return best
+
+
+@pytest.mark.parametrize("q", [1.0, 0.6])
+def test_wide_beam_finds_the_best_path(q):
+    """A beam wider than the number of paths keeps them all: its value is the optimum of a
+    brute force over 9^H paths, and the value it reports is that of the path it returns."""
+    rng = np.random.default_rng(3)
+    nx = ny = 4
+    C, H, N = nx * ny, 4, 30
+    dest = move_destinations(nx, ny)
+    start = rng.integers(0, C, N)
+    cells = np.empty((H, N), dtype=np.int64)
+    pos = start
+    for i in range(H):  # particles random-walk; some leave the grid (label C)
+        pos = dest[pos, rng.integers(0, 9, N)]
+        cells[i] = np.where(rng.random(N) < 0.1, C, pos)
+    w = rng.random(N)
+    w /= w.sum()
+    moves, value = beam_path(cells, w, 5, dest, (ny, nx), q, width=9**H, per_cell=9**H)
+    path, p = [], 5
+    for m in moves:
+        p = dest[p, m]
+        path.append(p)
+    assert value == pytest.approx(path_value(cells, w, np.array(path), q), abs=1e-12)
+    assert value == pytest.approx(_best_by_brute_force(cells, w, 5, dest, q), abs=1e-12)
+
+
+def test_plan_value_is_the_cloud_mass_it_sweeps():
+    """On the benchmark the planned value is the probability that the played path finds
+    the cloud's particles, and it is at least greedy's path's on the same cloud."""
+    env = SubSearchEnv(scenario="benchmark")
+    obs, info = env.reset(seed=11)
+    spec = EnvSpec.of(env)
+    planner = make_policy("planner", env=env)
+    planner.reset(seed=5)
+    cells, w = planner.forecast_cells(spec.horizon_steps)
+    first = planner.act(obs, info)
+    moves = planner._moves[0]
+    assert first == moves[0]
+    dest = move_destinations(spec.nx, spec.ny)
+    here = int(env.unwrapped.core.sonar_cell[0, 0])
+    path, p = [], here
+    for m in moves:
+        p = dest[p, m]
+        path.append(p)
+    q = float(spec.q[0])
+    assert planner.planned_value == pytest.approx(path_value(cells, w, np.array(path), q))
+    # greedy's path when nothing is found, played on the same cloud's forecast belief
+    greedy = make_policy("greedy", spec=spec)
+    W, p, gpath = w.copy(), here, []
+    view_obs = {k: np.array(v) for k, v in obs.items()}
+    for i in range(spec.horizon_steps):
+        p = dest[p, greedy.act(view_obs, {})]
+        gpath.append(p)
+        W[cells[i] == p] *= 1.0 - q
+        b = np.bincount(cells[i], weights=W, minlength=spec.n_cells + 1)
+        view_obs["belief"] = (b[:-1] / W.sum()).astype(np.float32)
+        view_obs["time"] = np.array([(i + 1) / spec.horizon_steps], np.float32)
+        view_obs["position"] = np.array([(p % spec.nx + 0.5) / spec.nx,
+                                         (p // spec.nx + 0.5) / spec.ny], np.float32)
+    assert planner.planned_value >= path_value(cells, w, np.array(gpath), q) - 1e-9
+
+
+def test_needs_the_particle_model_and_the_env():
+    assert POLICIES["planner"] is PlannerPolicy
+    env = SubSearchEnv(scenario="benchmark")
+    with pytest.raises(ValueError, match="env="):
+        PlannerPolicy(EnvSpec.of(env))
+    poisson = SubSearchEnv(scenario="benchmark", belief_mode="poisson")
+    with pytest.raises(ValueError, match="belief_mode='particle'"):
+        make_policy("planner", env=poisson)
+    cells = SubSearchEnv(scenario="benchmark", action_mode="cell")
+    with pytest.raises(ValueError, match="action_mode='move'"):
+        make_policy("planner", env=cells)
+    for bad in ({"width": 0}, {"per_cell": 1.5}, {"alpha": -1.0}, {"alpha": float("nan")}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            make_policy("planner", env=env, **bad)
+
+
+def test_plays_the_same_episodes_in_any_batch_and_team():
+    """Vector env: the same records whatever the batch; team env: the sonars' plans run."""
+    seeds = episode_seeds(4, 6)
+    a = play("planner", seeds, batch=6)
+    b = play("planner", seeds, batch=4)
+    assert np.array_equal(a.detected, b.detected) and np.array_equal(a.steps, b.steps)
+    team = play("planner", seeds[:2], sonars=2)
+    assert len(team.detected) == 2
+    env = parallel_env(n_sonars=2, scenario="benchmark")
+    obs, _ = env.reset(seed=3)
+    pl = make_policy("planner", env=env)
+    acts = pl.act(obs, {})
+    assert set(acts) == set(env.agents) and pl.planned_value > 0
+    venv = SubSearchVectorEnv(2, scenario="benchmark")
+    with pytest.raises(ValueError, match="index"):
+        make_policy("planner", env=venv, index=2)
