@@ -31,10 +31,11 @@ model, and ``belief_mode="particle"``, ``move`` actions and one target.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
-from scipy.ndimage import gaussian_filter
+from scipy.ndimage import gaussian_filter1d
 
 from .base import EnvSpec, SearchPolicy, TeamView
 from .oracle import move_destinations
@@ -52,6 +53,19 @@ def path_value(cells: np.ndarray, weights: np.ndarray, path: np.ndarray, q: floa
     for i, s in enumerate(np.asarray(path).tolist()):
         miss[cells[i] == s] *= 1.0 - q
     return float(np.dot(weights, 1.0 - miss))
+
+
+@lru_cache(maxsize=8)
+def look_ahead_kernel(ny: int, nx: int) -> np.ndarray:
+    """(C, C) read-only: row c weighs every cell's mass for the look-ahead of a path ending
+    in c, the sum over the :data:`SIGMAS` s of a Gaussian blur of scale s cells (zero off
+    the grid, truncated at 4 s) times 2 pi s^2 (so a cell's own mass counts about once at
+    every scale). One matrix per grid shape, shared by every planner."""
+    k = sum(2 * np.pi * s * s * np.kron(gaussian_filter1d(np.eye(ny), s, axis=0, mode="constant"),
+                                        gaussian_filter1d(np.eye(nx), s, axis=0, mode="constant"))
+            for s in SIGMAS)
+    k.flags.writeable = False
+    return k
 
 
 def _rank_in_group(groups: np.ndarray) -> np.ndarray:
@@ -81,6 +95,7 @@ def beam_path(
     Returns the (H,) moves and the path's probability of finding the target."""
     ny, nx = shape
     C = ny * nx
+    kernel = look_ahead_kernel(ny, nx)
     H, N = cells.shape
     pos = np.array([here], dtype=np.int64)
     W = weights[None, :].astype(np.float64)
@@ -92,12 +107,8 @@ def beam_path(
         mass = np.bincount(flat, weights=W.ravel(), minlength=B * (C + 1)).reshape(B, C + 1)
         d = dest[pos]  # (B, 9)
         total = value[:, None] + q * np.take_along_axis(mass, d, axis=1)
-        grid = mass[:, :C].reshape(B, ny, nx)
-        potential = sum(
-            gaussian_filter(grid, sigma=(0, s, s), mode="constant") * (2 * np.pi * s * s)
-            for s in SIGMAS
-        ).reshape(B, C)
-        key = total + alpha * q * np.take_along_axis(potential, d, axis=1)
+        potential = np.einsum("bmc,bc->bm", kernel[d], mass[:, :C])  # at the 9 ends only
+        key = total + alpha * q * potential
         order = np.argsort(-key, axis=None, kind="stable")
         end = d.ravel()[order]
         order = order[_rank_in_group(end) < per_cell][:width]
