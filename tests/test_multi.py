@@ -435,16 +435,40 @@ def test_combined_belief_and_target_channels():
 
 
 # --------------------------------------------------------------------------- SB3 adapter
+def test_agent_index_adds_a_one_hot_and_changes_no_episode():
+    """``agent_index=True``: each agent sees the one-hot of its own index (so one shared
+    policy can tell sonars in one cell apart); every other key and every step are as
+    without it; the PettingZoo API test passes with it."""
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        parallel_api_test(parallel_env(n_sonars=3, agent_index=True), num_cycles=100)
+    check_no_api_warnings(record)
+    with_, without = parallel_env(n_sonars=3, agent_index=True), parallel_env(n_sonars=3)
+    a, b = play(with_, np.random.default_rng(1), seed=4), play(without, np.random.default_rng(1),
+                                                                seed=4)
+    assert len(a) == len(b)
+    for (oa, *_), (ob, *_) in zip(a, b, strict=True):
+        for k, agent in enumerate(with_.possible_agents):
+            np.testing.assert_array_equal(oa[agent]["agent"], np.eye(3, dtype=np.float32)[k])
+            assert with_.observation_space(agent).contains(oa[agent])
+            assert set(oa[agent]) - set(ob[agent]) == {"agent"}
+            for key in ob[agent]:
+                np.testing.assert_array_equal(oa[agent][key], ob[agent][key])
+    with pytest.raises(ValueError, match="agent_index"):
+        parallel_env(agent_index=1)
+
+
 def test_parameter_sharing_vecenv_matches_the_parallel_env():
     pytest.importorskip("stable_baselines3")
     from subsearch_env.sb3_multi import ParameterSharingVecEnv
 
     K, teams, seed = 2, 3, 100
-    venv = ParameterSharingVecEnv(n_teams=teams, n_sonars=K, n_targets=2)
+    venv = ParameterSharingVecEnv(n_teams=teams, n_sonars=K, n_targets=2, agent_index=True)
     assert venv.num_envs == teams * K
     venv.seed(seed)
     obs = venv.reset()
-    refs = [parallel_env(n_sonars=K, n_targets=2) for _ in range(teams)]
+    assert "agent" in obs
+    refs = [parallel_env(n_sonars=K, n_targets=2, agent_index=True) for _ in range(teams)]
     ref_obs = [r.reset(seed=seed + b * K)[0] for b, r in enumerate(refs)]
     rng = np.random.default_rng(0)
     ended = 0
