@@ -294,3 +294,13 @@ def test_multi_sonar_evaluation(tmp_path):
     one = evaluate("benchmark", ["greedy"], episodes=30, seed=1)
     ratio = p["greedy"]["mean_cost"] / one.summary["greedy"]["mean_cost"]
     assert 2.0 < ratio < 3.5
+
+
+def test_default_policies_leave_out_the_planner_where_it_cannot_play():
+    from subsearch_env.scenario import load_scenario
+    from train.evaluate import DEFAULT_POLICIES, default_policies
+
+    bench, paper = load_scenario("benchmark"), load_scenario("paper-drift")
+    assert default_policies(bench) == list(DEFAULT_POLICIES)
+    for case in ((paper,), (bench, "cell"), (bench, "move", 2)):
+        assert default_policies(*case) == [n for n in DEFAULT_POLICIES if n != "planner"]

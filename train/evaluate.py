@@ -28,6 +28,10 @@ Per policy (``Evaluation.summary``):
 * ``detection_curve``: the fraction of episodes detected by each time (the cumulative
   detection probability against elapsed time of the paper's Fig 9b/10).
 
+``planner`` (played by default where it can: a particle belief, ``move`` actions, one target)
+plans the best whole path on the belief's own particle cloud (:mod:`agents.planner`): the
+most a policy that sees only the belief can be expected to reach, up to its search.
+
 ``oracle`` (played by default) knows the target's true path: it is the perfect-information
 bound, labelled "oracle (perfect information, bound)" in every table and plot (``label`` in
 the JSON), and never the reference (Δ stays against greedy).
@@ -68,6 +72,7 @@ __all__ = [
     "write_report",
     "EVALUATE",
     "DEFAULT_POLICIES",
+    "default_policies",
     "EpisodeRecords",
     "Evaluation",
     "add_arguments",
@@ -80,10 +85,18 @@ __all__ = [
 ]
 
 DEFAULT_POLICIES = (
-    "greedy", "greedy-discounted", "sweep", "expanding-square", "sector", "random", "ppo",
-    "oracle",
+    "greedy", "greedy-discounted", "sweep", "expanding-square", "sector", "random", "planner",
+    "ppo", "oracle",
 )
 REFERENCE = "greedy"
+
+
+def default_policies(scenario: Any, action_mode: str = "move", n_targets: int = 1) -> list[str]:
+    """:data:`DEFAULT_POLICIES` that can play this case: ``planner`` plans on a particle
+    cloud in ``move`` mode for one target, so it is left out elsewhere (asked for by name
+    there, it raises)."""
+    fits = scenario.belief_mode == "particle" and action_mode == "move" and n_targets == 1
+    return [n for n in DEFAULT_POLICIES if fits or n != "planner"]
 #: Names shown in tables and plots: the oracle uses hidden information (the target's path).
 LABELS = {"oracle": "oracle (perfect information, bound)"}
 N_RESAMPLES = 4000
@@ -520,7 +533,7 @@ def write_report(report: Any, json_path=None, markdown_path=None, plot_path=None
 
 def evaluate(
     scenario: Any = "benchmark",
-    policies: Sequence[str] = DEFAULT_POLICIES,
+    policies: Sequence[str] | None = None,
     *,
     episodes: int = 200,
     seed: int = 0,
@@ -533,13 +546,18 @@ def evaluate(
     progress: bool = False,
 ) -> Evaluation:
     """Play every policy (plus ``greedy``, the reference) on the same ``episodes`` seeded
-    episodes and summarise (module docstring). ``policy_kwargs``: constructor arguments by
-    policy name (e.g. ``{"greedy-discounted": {"discount": 0.9}}``)."""
+    episodes and summarise (module docstring). ``policies``: None for
+    :func:`default_policies`. ``policy_kwargs``: constructor arguments by policy name
+    (e.g. ``{"greedy-discounted": {"discount": 0.9}}``)."""
     from agents import POLICIES, is_policy_name
     from subsearch_env.gym_env import CORE_OPTIONS
     from subsearch_env.scenario import Scenario, load_scenario
 
     check_run(episodes, sonars)
+    scenario_fields = {k: v for k, v in (overrides or {}).items() if k not in CORE_OPTIONS}
+    scn = load_scenario(scenario, **scenario_fields)
+    if policies is None:
+        policies = default_policies(scn, action_mode, (overrides or {}).get("n_targets", 1))
     names = list(dict.fromkeys(policies))
     for name in names:
         if not is_policy_name(name):
@@ -548,8 +566,6 @@ def evaluate(
     if REFERENCE not in names:
         names.insert(0, REFERENCE)
     policy_kwargs = policy_kwargs or {}
-    scenario_fields = {k: v for k, v in (overrides or {}).items() if k not in CORE_OPTIONS}
-    scn = load_scenario(scenario, **scenario_fields)
     label = scenario.name if isinstance(scenario, Scenario) else str(scenario)
     seeds = episode_seeds(seed, int(episodes))
     from tqdm.auto import tqdm
@@ -634,9 +650,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``subsearch evaluate``."""
     p.add_argument("--scenario", default="benchmark", metavar="NAME|FILE.toml",
                    help="preset name or scenario TOML file (default: %(default)s)")
-    p.add_argument("--policies", type=_policy_list, default=list(DEFAULT_POLICIES),
-                   metavar="A,B,...",
-                   help=f"policies to compare (default: {','.join(DEFAULT_POLICIES)}); "
+    p.add_argument("--policies", type=_policy_list, default=None, metavar="A,B,...",
+                   help=f"policies to compare (default: {','.join(DEFAULT_POLICIES)}; planner "
+                   "only where it plays: a particle belief, move actions, one target); "
                    "greedy, the reference, is always included")
     p.add_argument("--episodes", type=positive_int, default=200, metavar="N",
                    help="seeded episodes per policy (default: %(default)s)")

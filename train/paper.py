@@ -958,7 +958,9 @@ def run_policies(out: Path, episodes: int, seed: int, bar,
 
     # a learned policy plays where a shipped model of its team size fits the case's grid
     grid = list(load_scenario("paper-sinking").grid_shape)
-    names = [n for n in dict.fromkeys((*DEFAULT_POLICIES, "oracle")) if n in POLICIES]
+    # the planner plans on a particle cloud: the paper's cases keep its Poisson belief
+    names = [n for n in dict.fromkeys((*DEFAULT_POLICIES, "oracle"))
+             if n in POLICIES and n != "planner"]
     res, learned, unfit = {}, [], {}
     for k in (1, 3):
         path = pretrained_path(k)
