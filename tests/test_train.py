@@ -175,6 +175,9 @@ def test_behaviour_cloning_warm_start_imitates_greedy(tmp_path):
     stats = json.loads((res.out / "bc.json").read_text())
     assert stats["bc/samples"] == 512 and 0.0 <= stats["bc/agreement"] <= 1.0
     assert res.num_timesteps >= 512
+    # the warm start is validated before PPO, for the record; the best is from PPO
+    assert res.validation[0]["num_timesteps"] == 0
+    assert json.loads((res.out / "best.json").read_text())["num_timesteps"] > 0
     env = SubSearchEnv(scenario="benchmark", horizon_steps=12, forecast_steps=2)
     assert _play(make_policy("ppo", env=env, path=res.policy), env) == 12
     with pytest.raises(ValueError, match="bc_policy='oracle'"):

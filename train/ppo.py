@@ -577,6 +577,8 @@ def _callbacks():
 
         def _on_training_start(self) -> None:
             self.next = (self.model.num_timesteps // self.every + 1) * self.every
+            if self.model.num_timesteps == 0 and self.a.bc_steps:
+                self.run(eligible=False)  # the warm start's own score, for the record
 
         def _on_step(self) -> bool:
             return True
@@ -586,7 +588,9 @@ def _callbacks():
                 self.run()
                 self.next = (self.model.num_timesteps // self.every + 1) * self.every
 
-        def run(self) -> dict:
+        def run(self, eligible: bool = True) -> dict:
+            """Validate now; ``eligible=False`` (the behaviour-cloned start) only records
+            the score: the exported policy always had PPO as its last stage."""
             from agents.ppo import _sb3_network
 
             res = validate(_sb3_network(self.model), self.a, self.seeds)
@@ -594,6 +598,9 @@ def _callbacks():
             self.history.append(res)
             self.logger.record("eval/success_rate", res["success_rate"])
             self.logger.record("eval/mean_return", res["mean_return"])
+            if not eligible:
+                self.logger.dump(0)
+                return res
             key = (res["success_rate"], res["mean_return"])
             if self.best is None or key > tuple(self.best):
                 self.best = key
