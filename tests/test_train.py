@@ -175,6 +175,19 @@ def test_behaviour_cloning_warm_start_imitates_greedy(tmp_path):
     stats = json.loads((res.out / "bc.json").read_text())
     assert stats["bc/samples"] == 512 and 0.0 <= stats["bc/agreement"] <= 1.0
     assert res.num_timesteps >= 512
+    # --bc-data: the teacher's data is written once, then read back for the same settings
+    from train.ppo import teacher_data
+
+    cache = tmp_path / "teacher.npz"
+    small = _args(tmp_path / "bc-c", bc_steps=64, bc_data=str(cache), set=SHORT)
+    first = teacher_data(small)
+    again = teacher_data(small)
+    assert cache.is_file() and all(np.array_equal(x, y) for x, y in
+                                   zip(first[1:], again[1:], strict=True))
+    np.testing.assert_array_equal(first[0]["belief"], again[0]["belief"])
+    with pytest.raises(ValueError, match="bc_data"):
+        teacher_data(_args(tmp_path / "bc-c", bc_steps=64, bc_data=str(cache),
+                           bc_policy="greedy-discounted", set=SHORT))
     # the warm start is validated before PPO, for the record; the best is from PPO
     assert res.validation[0]["num_timesteps"] == 0
     assert json.loads((res.out / "best.json").read_text())["num_timesteps"] > 0

@@ -135,6 +135,10 @@ class Args:
     """Passes over the greedy data in the behaviour cloning stage."""
     bc_learning_rate: float = 1e-3
     """Adam learning rate of the behaviour cloning stage."""
+    bc_data: str = ""
+    """A .npz file of the teacher's data: read when it exists (it must be for the same
+    teacher settings), else written after the teacher plays (a slow teacher, e.g. the
+    planner, then plays once for several trainings). Empty: play every time."""
     threads: int = 1
     """Threads of torch and of the env's numba kernels (0: their defaults). 1 is fastest
     here: a batch of 64 envs is too small for threads to pay off, and two thread pools
@@ -357,6 +361,36 @@ def teacher_rollouts(a: Args, n_steps: int) -> tuple[dict[str, np.ndarray], np.n
     return flat, A.reshape(-1), M.reshape(T * slots, -1), G.reshape(-1).astype(np.float32)
 
 
+def _teacher_key(a: Args) -> dict[str, Any]:
+    """What the teacher's data depends on (a cache written for other settings is refused)."""
+    keys = ("scenario", "set", "sonars", "reward_mode", "seed", "num_envs", "gamma",
+            "bc_steps", "bc_policy")
+    return {k: getattr(a, k) for k in keys}
+
+
+def teacher_data(a: Args):
+    """:func:`teacher_rollouts` of ``a.bc_steps`` steps, or, with ``a.bc_data``, the same
+    data read from that ``.npz`` file (written atomically the first time). The file is
+    plain arrays, loaded without pickle, and must have been written for the same
+    :func:`_teacher_key` settings."""
+    path = Path(a.bc_data) if a.bc_data else None
+    key = json.dumps(_teacher_key(a), sort_keys=True)
+    if path is not None and path.is_file():
+        with np.load(path, allow_pickle=False) as z:
+            if str(z["key"]) != key:
+                raise ValueError(f"bc_data={str(path)!r} was written for other settings: "
+                                 f"{z['key']} (these: {key})")
+            obs = {k[4:]: z[k] for k in z.files if k.startswith("obs/")}
+            return obs, z["actions"], z["masks"], z["returns"]
+    obs, actions, masks, returns = teacher_rollouts(a, a.bc_steps)
+    if path is not None:
+        tmp = path.with_name(f".{path.name}.tmp.npz")
+        np.savez(tmp, key=np.array(key), actions=actions, masks=masks, returns=returns,
+                 **{f"obs/{k}": v for k, v in obs.items()})
+        os.replace(tmp, path)
+    return obs, actions, masks, returns
+
+
 def behaviour_clone(model, a: Args, log=None) -> dict[str, float]:
     """Warm start: fit ``model``'s policy to the teacher's actions (cross-entropy) and its
     value to the teacher's discounted returns (MSE, weight ``a.vf_coef``) on
@@ -368,7 +402,7 @@ def behaviour_clone(model, a: Args, log=None) -> dict[str, float]:
     the agreement with greedy."""
     import torch
 
-    obs, actions, masks, returns = teacher_rollouts(a, a.bc_steps)
+    obs, actions, masks, returns = teacher_data(a)
     n = len(actions)
     policy = model.policy
     for g in policy.optimizer.param_groups:
