@@ -608,10 +608,19 @@ def lattice_uniforms(n: int, shift: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     rotation of the Fibonacci-Kronecker lattice ``(i / n, i phi) mod 1``): each coordinate
     is uniform, so the points are an unbiased sample of the unit square, but they cover it
     far more evenly than ``n`` independent draws (quasi-Monte Carlo). ``shift``: two
-    uniforms. A particle filter whose cloud is built from such points has no chance holes
-    where independent draws leave some, for the same number of particles."""
+    uniforms, or (..., 2) for many lattices at once (the results are then (..., n)).
+    A particle filter whose cloud is built from such points has no chance holes where
+    independent draws leave some, for the same number of particles."""
     a, b = _lattice(n)
-    return (a + shift[0]) % 1.0, (b + shift[1]) % 1.0
+    shift = np.asarray(shift, dtype=np.float64)
+    return _frac(a + shift[..., 0, None]), _frac(b + shift[..., 1, None])
+
+
+def _frac(u: np.ndarray) -> np.ndarray:
+    """``u % 1.0`` in place, to the bit (``u - floor(u)`` is exact for every finite u and
+    rounds like numpy's remainder), at a fraction of its cost."""
+    u -= np.floor(u)
+    return u
 
 
 @lru_cache(maxsize=16)

@@ -282,8 +282,9 @@ class SearchCore:
         perturbation speeds and headings (:func:`~subsearch_env.belief.lattice_uniforms`,
         two uniforms of the episode's belief stream per target): an unbiased sample of the
         drift model's perturbations that covers them evenly, so that the cloud has no
-        chance holes. It is written and drifted in place in its environment's block of the
-        filter state."""
+        chance holes. The clouds of all of ``envs`` are built and drifted together (in
+        place when their blocks of the filter state are adjacent, else copied into them):
+        each particle's result is that of its own cloud alone."""
         n = self._ppe
         if self.pf is None:  # every block is written at its environment's first reset
             vehicle = self.episodes[int(envs[0])].vehicle
@@ -295,20 +296,26 @@ class SearchCore:
                 resample_threshold=self.scenario.resample_threshold,
                 jitter=self.scenario.resample_jitter,
             )
-        state, uniforms = self.pf.state, np.empty((1, 2 * n))
-        speeds, headings = uniforms[0, :n], uniforms[0, n:]
-        P = self.n_particles
-        for b in envs.tolist():
-            ep = self.episodes[b]
-            rng = ep.belief_rng
-            shifts = rng.random((self.n_targets, 2))
-            for t in range(self.n_targets):
-                speeds[t * P:(t + 1) * P], headings[t * P:(t + 1) * P] = lattice_uniforms(
-                    P, shifts[t])
-            cloud = self.drift.states_from_rows(ep.vehicle[None], n, uniforms,
-                                                out=state.rows(b * n, (b + 1) * n))
-            # without stochastic forcing the generator is never drawn from
-            self.drift._run(cloud, self._transient_dts, rng)
+        eps = [self.episodes[b] for b in envs.tolist()]
+        E, T = len(eps), self.n_targets
+        # each environment's shifts, from its own stream (then, if noisy, its drift noise)
+        shifts = np.array([ep.belief_rng.random((T, 2)) for ep in eps])  # (E, T, 2)
+        speeds, headings = lattice_uniforms(self.n_particles, shifts)  # (E, T, P) each
+        uniforms = np.concatenate([speeds.reshape(E, n), headings.reshape(E, n)], axis=1)
+        rows = np.array([ep.vehicle for ep in eps])
+        adjacent = E == 1 or bool((np.diff(envs) == 1).all())
+        first = int(envs[0]) * n
+        state = self.pf.state
+        cloud = self.drift.states_from_rows(
+            rows, n, uniforms, out=state.rows(first, first + E * n) if adjacent else None)
+        if self._noisy:  # each environment's transient draws from its own stream
+            for i, ep in enumerate(eps):
+                self.drift._run(cloud.rows(i * n, (i + 1) * n), self._transient_dts,
+                                ep.belief_rng)
+        else:  # without stochastic forcing the generator is never drawn from
+            self.drift._run(cloud, self._transient_dts, self._unused_rng)
+        if not adjacent:
+            state.put((envs[:, None] * n + np.arange(n)).reshape(-1), cloud)
         self.pf.positions_changed()
 
     # ------------------------------------------------------------------ helpers
