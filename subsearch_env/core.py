@@ -46,6 +46,7 @@ from .drift import DriftModel
 from .economics import normalised_costs
 from .ensemble import euclidean_rings
 from .episodes import Episode, EpisodeBank
+from .fastcall import FastCall
 from .grid import MOVES, Grid
 from .scenario import Scenario
 from .sensors import detection_probability, load_catalog
@@ -170,6 +171,12 @@ class SearchCore:
             step_s=float(s.step_s), detection_reward=float(s.detection_reward),
             expected=bool(self._expected),
         )
+        # The per-step kernels, called past numba's dispatch (their argument types are fixed
+        # by this core's construction: :mod:`subsearch_env.fastcall`).
+        self._reset_state = FastCall(kernels.reset_state)
+        self._search_step = FastCall(
+            kernels.particle_search_step if s.belief_mode == "particle"
+            else kernels.poisson_search_step)
         self._no_look = np.zeros((B, K), dtype=np.int64)  # a reset's belief: no look yet
         self._no_look_factor = np.ones((B, K))
         if self.particle:
@@ -269,7 +276,7 @@ class SearchCore:
             if self._ensemble:
                 self._pmf_seq[b] = ep.ring_pmf
                 self._relax[b] = ep.relax
-        kernels.reset_state(envs, starts, self.state, self.constants)
+        self._reset_state(envs, starts, self.state, self.constants)
         if self.particle:
             self._reset_particles(envs)
         self._reset_belief(envs)
@@ -505,13 +512,13 @@ class SearchCore:
             transit = np.hypot(ix1 - ix0, iy1 - iy0) * s.cell_size_m / self.speed_ms
             duration = s.step_s + transit.max(axis=1)
         if not self.particle:  # one compiled call: detection, Bayes, rewards
-            return kernels.poisson_search_step(
+            return self._search_step(
                 dest, duration, self.state, self.constants,
                 self._poisson_inputs(self.time_s + duration),
                 self._belief_out(every_row=True), self._threaded,
             )
         self._drift_particles(duration)
-        rewards, terminated, truncated, detected, ess = kernels.particle_search_step(
+        rewards, terminated, truncated, detected, ess = self._search_step(
             dest, duration, self.state, self.constants, self.pf.state.position, self.pf._w,
             self._belief_out(every_row=True), self._threaded,
         )

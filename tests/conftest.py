@@ -11,6 +11,10 @@ from scipy import stats
 
 os.environ.setdefault("MPLBACKEND", "Agg")  # render_mode="human" must not open a window
 
+from subsearch_env.fastcall import FastCall  # noqa: E402
+
+FastCall.check = True  # every kernel call of the suite is typed against its first call
+
 #: Overrides of paper-neutral that make the target and the forecast stand still: no current,
 #: no perturbation, no initial velocity, neutral buoyancy at the start depth.
 STATIONARY = dict(

@@ -605,3 +605,21 @@ def test_particle_belief_validation():
         ParticleBelief(g, np.zeros((3, 2)), batch_size=2)
     with pytest.raises(ValueError, match="non-negative"):
         ParticleBelief(g, np.zeros((2, 2)), weights=np.array([1.0, np.nan]))
+
+
+def test_lattice_uniforms_are_the_shifted_lattice_mod_1_to_the_bit():
+    """``(i / n + s0, i phi + s1) mod 1`` as numpy's remainder computes it, one shift or
+    a (..., 2) batch of them."""
+    from subsearch_env.belief import _lattice, lattice_uniforms
+
+    rng = np.random.default_rng(4)
+    shifts = rng.random((3, 2, 2))
+    a, b = _lattice(1000)
+    speeds, headings = lattice_uniforms(1000, shifts)
+    assert speeds.shape == headings.shape == (3, 2, 1000)
+    for idx in np.ndindex(3, 2):
+        one = lattice_uniforms(1000, shifts[idx])
+        for got, ref, col in ((one[0], speeds[idx], a), (one[1], headings[idx], b)):
+            want = (col + shifts[idx][0 if col is a else 1]) % 1.0
+            assert np.array_equal(got.view(np.int64), want.view(np.int64))
+            assert np.array_equal(ref.view(np.int64), want.view(np.int64))
