@@ -291,19 +291,18 @@ def _particle_row(  # pragma: no cover
 ):
     """Filter r of :func:`particle_step`: (swept, ess). ``scratch``: (2, n) float64.
 
-    Written as passes LLVM vectorises (labels, look factors, weights) and one scatter (the
-    histogram)."""
+    Written as passes LLVM vectorises (look factors, weights), the labels pass without
+    branches, and one scatter (the histogram)."""
     n_part = weights.shape[1]
     n_cells = nx * ny
     b = r // targets
     base = r * n_part
     labels, fac = scratch[0], scratch[1]  # labels as floats: -1 off the grid
     width, height = nx * cell_size, ny * cell_size
-    flat = pos.reshape(pos.size)  # (x, y, z) triples: unsigned flat indices vectorise
-    b3 = np.uint64(3 * base)
     for p in range(n_part):  # eq 1 labels, as _label, without branches
-        i = b3 + np.uint64(3) * np.uint64(p)
-        xv, yv = flat[i], flat[i + np.uint64(1)]
+        # (2-D indexing: LLVM reads the (x, y, z) triples one by one; flat indices made it
+        # gather them, 2x slower on this machine's CPUs)
+        xv, yv = pos[base + p, 0], pos[base + p, 1]
         inside = (xv >= 0.0) & (yv >= 0.0) & (xv <= width) & (yv <= height)
         ix = min(np.floor(xv / cell_size), nx - 1.0)
         iy = min(np.floor(yv / cell_size), ny - 1.0)
