@@ -460,3 +460,15 @@ def test_states_from_rows_writes_into_a_block():
         np.testing.assert_array_equal(getattr(got, name), getattr(fresh, name))
     with pytest.raises(ValueError, match="out: expected 15"):
         model.states_from_rows(rows, 5, u, out=big.rows(0, 10))
+
+
+def test_serial_and_parallel_kernels_agree():
+    """A one-thread model runs the serial copy of the sub-step kernel, a large call of a
+    default model the parallel one: the same numbers."""
+    model, st = _mixed_state(3000, perturbation_correlation_s=3600.0, diffusivity_m2s=0.1)
+    one = DriftModel(model.scenario, threads=1)
+    ref = st.copy()
+    model.advance(ref, 3600.0, np.random.default_rng(4), dt_s=600.0)
+    one.advance(st, 3600.0, np.random.default_rng(4), dt_s=600.0)
+    for name in ("position", "velocity", "perturbation", "resting", "time_s"):
+        np.testing.assert_array_equal(getattr(st, name), getattr(ref, name), err_msg=name)
