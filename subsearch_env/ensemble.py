@@ -69,14 +69,17 @@ def euclidean_rings(nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
 def ensemble_rings(ens, shift, centres, cell_size, n_k):  # pragma: no cover
     """The ring prior and the relax factors of E episodes from their ensembles.
 
-    ens: (n_times, E * M, 2) ensemble positions [m] at the search-interval boundaries
-    (episode e owns particles e M .. e M + M - 1), before the episode's placement
-    ``shift`` (E, 2) [m]; centres: (E, n_times, 2) int64 forecast cells (ix, iy).
+    ens: (n_times, E * M, 2 or 3) ensemble positions [m] (x, y first) at the
+    search-interval boundaries (episode e owns particles e M .. e M + M - 1), before the
+    episode's placement ``shift`` (E, 2) [m]; centres: (E, n_times, 2) int64 forecast cells
+    (ix, iy).
 
     Returns ``ring_pmf`` (E, n_times, n_k): the fraction of each ensemble in each Euclidean
     ring ``round(|cell - centre|)`` (particles in rings beyond n_k - 1 are left out: they
     are outside), and ``relax`` (E, n_times): ``exp(-(4 / pi) d)``, d the ensemble's mean
-    displacement since the previous time in cells (1 at the first)."""
+    displacement since the previous time in cells (1 at the first). The sums run over
+    the particles in order (rings, displacements); the per-particle work is done first in
+    passes LLVM vectorises."""
     n_times, total, _ = ens.shape
     E = shift.shape[0]
     M = total // E
@@ -84,20 +87,72 @@ def ensemble_rings(ens, shift, centres, cell_size, n_k):  # pragma: no cover
     relax = np.ones((E, n_times))
     w = 1.0 / M
     rate = 4.0 / math.pi / cell_size
+    ring = np.empty(M)
+    dx, dy, step = np.empty(M), np.empty(M), np.empty(M)
     for e in range(E):
         sx, sy = shift[e, 0], shift[e, 1]
+        lo = e * M
         for t in range(n_times):
-            cx, cy = centres[e, t, 0], centres[e, t, 1]
-            moved = 0.0
-            for m in range(e * M, (e + 1) * M):
-                x, y = ens[t, m, 0], ens[t, m, 1]
-                dx = np.floor((x + sx) / cell_size) - cx
-                dy = np.floor((y + sy) / cell_size) - cy
-                k = np.rint(math.sqrt(dx * dx + dy * dy))
-                if k < n_k:
-                    rings[e, t, int(k)] += w
-                if t > 0:
-                    moved += math.hypot(x - ens[t - 1, m, 0], y - ens[t - 1, m, 1])
+            _ring_index(ens[t, lo:lo + M], sx, sy, centres[e, t, 0], centres[e, t, 1],
+                        cell_size, ring)
+            for m in range(M):
+                if ring[m] < n_k:
+                    rings[e, t, int(ring[m])] += w
             if t > 0:
+                for m in range(M):
+                    dx[m] = ens[t, lo + m, 0] - ens[t - 1, lo + m, 0]
+                    dy[m] = ens[t, lo + m, 1] - ens[t - 1, lo + m, 1]
+                hypot_into(dx, dy, step)
+                moved = 0.0
+                for m in range(M):
+                    moved += step[m]
                 relax[e, t] = math.exp(-rate * moved / M)
     return rings, relax
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _ring_index(pos, sx, sy, cx, cy, cell_size, out):  # pragma: no cover
+    """out[m] <- ``rint(|cell of pos[m] + shift - centre|)`` (in cells), as a float."""
+    for m in range(pos.shape[0]):
+        ddx = np.floor((pos[m, 0] + sx) / cell_size) - cx
+        ddy = np.floor((pos[m, 1] + sy) / cell_size) - cy
+        out[m] = np.rint(math.sqrt(ddx * ddx + ddy * ddy))
+
+
+_HYPOT_LARGE, _HYPOT_TINY, _HYPOT_EPS = 2.0**511, 2.0**-511, 2.0**-54
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def hypot_into(x, y, out):  # pragma: no cover
+    """out <- ``math.hypot(x, y)`` elementwise (in compiled code: libm's ``hypot``, a call
+    per element, ~25 ns here), in a loop LLVM vectorises.
+
+    The common case (no input huge, tiny, infinite or NaN) is the algorithm of glibc's
+    hypot since 2.35 (C. F. Borges, "An improved algorithm for hypot(a, b)", 2019; its
+    form without FMA, that of the x86-64 build), so on such a libm the values are libm's
+    to the bit (tests/test_ensemble.py); the rare inputs (:func:`_rare`) are passed to
+    libm itself."""
+    rare = 0
+    for i in range(x.shape[0]):
+        a, b = abs(x[i]), abs(y[i])
+        ax, ay = max(a, b), min(a, b)
+        h = math.sqrt(ax * ax + ay * ay)
+        near = h <= 2.0 * ay  # the correction of h, as glibc's kernel()
+        delta = h - (ay if near else ax)
+        t1 = ax * (2.0 * delta - ax) if near else 2.0 * delta * (ax - 2.0 * ay)
+        t2 = (delta - 2.0 * (ax - ay)) * delta if near else (4.0 * delta - ay) * ay + delta * delta
+        h -= (t1 + t2) / (2.0 * h)
+        out[i] = ax + ay if ay <= ax * _HYPOT_EPS else h
+        rare += 1 if _rare(a, b) else 0
+    if rare:
+        for i in range(x.shape[0]):
+            if _rare(abs(x[i]), abs(y[i])):
+                out[i] = math.hypot(x[i], y[i])
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _rare(a, b):  # pragma: no cover
+    """|x|, |y| outside :func:`hypot_into`'s common case: one huge, infinite or NaN, or the
+    smaller tiny but not zero (a zero gives the larger one, in both)."""
+    lo = min(a, b)
+    return (max(a, b) > _HYPOT_LARGE) | ((lo < _HYPOT_TINY) & (lo != 0.0)) | (a != a) | (b != b)

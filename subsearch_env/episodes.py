@@ -39,6 +39,9 @@ from .scenario import EPISODE_DRAWS, Scenario
 
 EPISODE, BELIEF = range(2)
 
+#: Most episodes drifted together: their particles (and the ensemble's) stay in the cache.
+TRACE_CHUNK = 64
+
 
 class _LazyStreams:
     """The generators of one episode: ``SeedSequence(entropy, spawn_key=(index, k))`` for
@@ -336,20 +339,23 @@ class EpisodeBank:
             self._left[s] += size
             i += size
 
-    def _place(self, xy: np.ndarray, vehicles: np.ndarray, values) -> np.ndarray:
+    def _place(self, xy: np.ndarray, vehicles: np.ndarray, position: np.ndarray,
+               sonar_start: np.ndarray) -> np.ndarray:
         """``grid_placement="forecast"``: translate each episode (in place) so that the
         forecast's path over the search window (its bounding box) is centred on the grid;
-        the sonar's start, shifted too, is clipped to the grid. Returns the shifts (E, 2)."""
+        the sonar's start, shifted too, is clipped to the grid. ``position`` and
+        ``sonar_start``: the episodes' rows of their ``EpisodeValues``. Returns the shifts
+        (E, 2)."""
         path = xy[:, self.n_targets, 1:]  # (E, n + 1, 2): the forecast at t0 .. horizon
         centre = 0.5 * (path.min(axis=1) + path.max(axis=1))
         width, height = self.scenario.extent_m
         shift = np.array([0.5 * width, 0.5 * height]) - centre  # (E, 2)
         xy += shift[:, None, None, :]
         vehicles[:, 0:2] += shift
-        values.position[:, 0:2] += shift
-        start = values.sonar_start + shift
-        np.clip(start[:, 0], 0.0, width, out=values.sonar_start[:, 0])
-        np.clip(start[:, 1], 0.0, height, out=values.sonar_start[:, 1])
+        position[:, 0:2] += shift
+        start = sonar_start + shift
+        np.clip(start[:, 0], 0.0, width, out=sonar_start[:, 0])
+        np.clip(start[:, 1], 0.0, height, out=sonar_start[:, 1])
         return shift
 
     def _seed_words(self, requests: list[tuple[int, int, int]]) -> np.ndarray:
@@ -374,6 +380,44 @@ class EpisodeBank:
                     words[i, k] = seq.generate_state(4, np.uint64)
         return words
 
+    def _trace(self, parts: list, forecast: DriftState | None, xy: np.ndarray,
+               ens: np.ndarray | None, noise_rng: np.random.Generator) -> None:
+        """Drift the particles of some episodes through the sample times, writing ``xy``
+        (E, per, n_times, 2) and ``ens`` (n_times, E M, 3) in place.
+
+        ``parts``: the targets (and, when ``forecast`` is None, the forecast particles) of
+        the episodes, episode-major, then their ensembles (or None), drifted as one state
+        (so that a noisy drift draws its noise as one call would); ``forecast``: the
+        forecast particles drifted apart without noise, or None. A lone part is drifted in
+        place."""
+        parts = [p for p in parts if p is not None]
+        state = DriftState.concatenate(parts) if len(parts) > 1 else parts[0]
+        E, per = xy.shape[0], xy.shape[1]
+        n_main = len(parts[0])
+
+        def sample(k: int) -> None:
+            pos = state.position
+            if forecast is None:
+                xy[:, :, k] = pos[:n_main, :2].reshape(E, per, 2)
+            else:
+                xy[:, : per - 1, k] = pos[:n_main, :2].reshape(E, per - 1, 2)
+                xy[:, per - 1, k] = forecast.position[:, :2]
+            if ens is not None:
+                ens[k] = pos[n_main:]
+
+        sample(0)
+        run = self.drift._run  # what advance() does after its argument checks
+        for k, dts in enumerate(self._substeps, start=1):
+            run(state, dts, noise_rng)
+            if forecast is not None:
+                self._forecast_drift._run(forecast, dts, self._no_noise)
+            sample(k)
+            if forecast is None and state.resting.all():  # nothing moves or draws any more
+                xy[:, :, k + 1 :] = xy[:, :, k, None]  # (drift module doc)
+                if ens is not None:
+                    ens[k + 1 :] = ens[k]
+                break
+
     def _simulate(self, requests: list[tuple[int, int, int]]) -> _Batch:
         """The episodes ``(stream, entropy, j)`` of ``requests``, simulated together."""
         E, T, K = len(requests), self.n_targets, self.n_sonars
@@ -389,60 +433,50 @@ class EpisodeBank:
         u = pcg64_doubles(np.ascontiguousarray(words[:, EPISODE]), n_draws)
         values = s.episode_values(u[:, :n_sample])
         vehicles = vehicle_rows(s, values)
-        state = self.drift.states_from_rows(vehicles, per, u[:, n_sample : n_sample + 2 * per])
-        state.perturbation[per - 1 :: per] = 0.0
-        if M:
-            state = DriftState.concatenate(
-                [state, self.drift.states_from_rows(vehicles, M, ensemble_uniforms(E))]
-            )
+        main = self.drift.states_from_rows(vehicles, per, u[:, n_sample : n_sample + 2 * per])
+        main.perturbation[per - 1 :: per] = 0.0
+        ensemble = self.drift.states_from_rows(vehicles, M, ensemble_uniforms(E)) if M else None
         draws = u[:, n_sample + 2 * per :].reshape(E, H, T, K)
-        if self._stochastic:
-            noise_rng = _LazyStreams(requests[0][1], requests[0][2], words[0]).get(EPISODE)
-            noise_rng.bit_generator.advance(n_draws)  # past the doubles drawn above
-        else:
-            noise_rng = self._no_noise
         n_times = len(self.times_s)
         xy = np.empty((E, per, n_times, 2))
-        ens = np.empty((n_times, E * M, 2)) if M else None  # the ensemble, time-major
-        forecast = None
-        if self._stochastic:  # (one episode) the targets drift with noise, the forecast not
-            main = np.arange(per * E) % per != per - 1
-            forecast = state.take(~main)
-            state = state.take(main) if not M else DriftState.concatenate(
-                [state.take(main), state.take(np.arange(per * E, len(state)))])
-        n_main = E * (per if forecast is None else per - 1)
+        cells = np.empty((E, n_times, 2), dtype=np.int64)
+        shift = np.zeros((E, 2))
+        n_k = self.grid.nx + self.grid.ny - 1
+        rings = np.empty((E, n_times - 1, n_k)) if M else None
+        relax = np.empty((E, n_times - 1)) if M else None
 
-        def sample(k: int) -> None:
-            pos = state.position
-            if forecast is None:
-                xy[:, :, k] = pos[:n_main, :2].reshape(E, per, 2)
-            else:
-                xy[:, : per - 1, k] = pos[:n_main, :2].reshape(E, per - 1, 2)
-                xy[:, per - 1, k] = forecast.position[:, :2]
+        def finish(lo: int, hi: int, ens: np.ndarray | None) -> None:
+            """Episodes lo .. hi - 1: placement, forecast cells and, from their ensemble
+            ``ens`` (n_times, (hi - lo) M, 3), the calibrated ring prior at the
+            search-interval boundaries (t0 ...)."""
+            if s.grid_placement == "forecast":
+                shift[lo:hi] = self._place(xy[lo:hi], vehicles[lo:hi], values.position[lo:hi],
+                                           values.sonar_start[lo:hi])
+            cells[lo:hi] = np.stack(
+                self.grid.nearest_cell(xy[lo:hi, T, :, 0], xy[lo:hi, T, :, 1]), axis=-1)
             if M:
-                ens[k] = pos[n_main:, :2]
+                rings[lo:hi], relax[lo:hi] = ensemble_rings(
+                    ens[1:], shift[lo:hi], np.ascontiguousarray(cells[lo:hi, 1:]),
+                    s.cell_size_m, n_k)
 
-        sample(0)
-        run = self.drift._run  # what advance() does after its argument checks
-        for k, dts in enumerate(self._substeps, start=1):
-            run(state, dts, noise_rng)
-            if forecast is not None:
-                self._forecast_drift._run(forecast, dts, self._no_noise)
-            sample(k)
-            if forecast is None and state.resting.all():  # nothing moves or draws any more
-                xy[:, :, k + 1 :] = xy[:, :, k, None]  # (drift module doc)
-                if M:
-                    ens[k + 1 :] = ens[k]
-                break
-        shift = self._place(xy, vehicles, values) if s.grid_placement == "forecast" else None
-        cells = np.stack(self.grid.nearest_cell(xy[:, T, :, 0], xy[:, T, :, 1]), axis=-1)
-        rings = relax = None
-        if M:  # the calibrated ring prior at the search-interval boundaries (t0 ...)
-            rings, relax = ensemble_rings(
-                ens[1:], np.zeros((E, 2)) if shift is None else shift,
-                np.ascontiguousarray(cells[:, 1:]), s.cell_size_m,
-                self.grid.nx + self.grid.ny - 1,
-            )
+        def ensemble_buffer(n: int) -> np.ndarray | None:
+            return np.empty((n_times, n * M, 3)) if M else None  # time-major
+
+        if self._stochastic:  # (one episode) the targets drift with noise, the forecast not
+            noise_rng = _LazyStreams(requests[0][1], requests[0][2], words[0]).get(EPISODE)
+            noise_rng.bit_generator.advance(n_draws)  # past the doubles drawn above
+            targets = np.arange(per) != per - 1
+            ens = ensemble_buffer(E)
+            self._trace([main.take(targets), ensemble], main.take(~targets), xy, ens, noise_rng)
+            finish(0, E, ens)
+        else:  # chunks of episodes small enough for their particles to stay in the cache
+            for lo in range(0, E, TRACE_CHUNK):
+                hi = min(lo + TRACE_CHUNK, E)
+                ens = ensemble_buffer(hi - lo)
+                self._trace([main.rows(lo * per, hi * per),
+                             ensemble.rows(lo * M, hi * M) if M else None], None, xy[lo:hi],
+                            ens, self._no_noise)
+                finish(lo, hi, ens)
         # Each episode's arrays are contiguous views of its row of the batch.
         return _Batch(s, values, self.times_s, xy, cells, draws, vehicles, T, requests, words,
                       rings, relax)
