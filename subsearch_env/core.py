@@ -322,7 +322,7 @@ class SearchCore:
         else:  # without stochastic forcing the generator is never drawn from
             self.drift._run(cloud, self._transient_dts, self._unused_rng)
         if not adjacent:
-            state.put((envs[:, None] * n + np.arange(n)).reshape(-1), cloud)
+            state.put_blocks(envs, cloud, n)
         self.pf.positions_changed()
 
     # ------------------------------------------------------------------ helpers

@@ -174,6 +174,18 @@ class DriftState:
         for k, v in self._fields().items():
             v[idx] = getattr(other, k)
 
+    def put_blocks(self, blocks: np.ndarray, other: DriftState, size: int) -> None:
+        """Replace blocks of ``size`` particles (block b: particles b size .. b size +
+        size - 1) by ``other``'s, block i of ``other`` into block ``blocks[i]``, in place: one
+        block copy per field and block (:meth:`put` with the indices, ~20x faster)."""
+        blocks = np.asarray(blocks, dtype=np.int64)
+        if len(other) != len(blocks) * size or len(self) % size:
+            raise ValueError(f"other has {len(other)} particles: expected {len(blocks)} blocks "
+                             f"of {size} of a state of {len(self)}")
+        for k, v in self._fields().items():
+            v.reshape((-1, size) + v.shape[1:])[blocks] = getattr(other, k).reshape(
+                (len(blocks), size) + v.shape[1:])
+
     @classmethod
     def concatenate(cls, states: Sequence[DriftState]) -> DriftState:
         """Stack states (e.g. of several episodes) along the particle axis."""

@@ -472,3 +472,15 @@ def test_serial_and_parallel_kernels_agree():
     one.advance(st, 3600.0, np.random.default_rng(4), dt_s=600.0)
     for name in ("position", "velocity", "perturbation", "resting", "time_s"):
         np.testing.assert_array_equal(getattr(st, name), getattr(ref, name), err_msg=name)
+
+
+def test_put_blocks_is_put_of_the_blocks_indices():
+    model, st = _mixed_state(600)
+    other = _mixed_state(200)[1]
+    ref = st.copy()
+    ref.put(np.concatenate([np.arange(400, 500), np.arange(100, 200)]), other)
+    st.put_blocks(np.array([4, 1]), other, 100)
+    for name, v in st._fields().items():
+        np.testing.assert_array_equal(v, getattr(ref, name), err_msg=name)
+    with pytest.raises(ValueError, match="expected 3 blocks"):
+        st.put_blocks(np.array([0, 1, 2]), other, 100)
