@@ -210,6 +210,7 @@ class SearchCore:
                 self._relax = np.ones((1, 1))
             if self.fixed_time:
                 self._centre_seq = np.zeros((B, H + 1, 2), dtype=np.int64)  # (ix, iy)
+            self._fixed_prior: RingPrior | None = None  # (fixed_time: built at first use)
 
     # ------------------------------------------------------------------ setup
     def _setup_platforms(self, equipment) -> None:
@@ -348,8 +349,10 @@ class SearchCore:
             return RingPrior(pmf, index, centres, centre_index, self._inv_counts,
                              self._ring_of, not self._ensemble, self._relax, self.survival)
 
-        if self.fixed_time:
-            return prior(self._pmf_seq, self.steps, self._centre_seq, self.steps)
+        if self.fixed_time:  # the same arrays every step (read at the kernel's step count)
+            if self._fixed_prior is None:
+                self._fixed_prior = prior(self._pmf_seq, self.steps, self._centre_seq, self.steps)
+            return self._fixed_prior
         s = self.scenario
         c = self._interp_envs(self._forecast, self._rows, times)
         cx, cy = self.grid.nearest_cell(c[:, 0], c[:, 1])
@@ -500,8 +503,8 @@ class SearchCore:
         """
         s = self.scenario
         if self.action_mode == "move":
-            dest = self._move_dest[self.sonar_cell, actions]
-            self.off_grid[:] = self._move_off[self.sonar_cell, actions]
+            dest = kernels.move_destinations(self.sonar_cell, actions, self._move_dest,
+                                             self._move_off, self.off_grid)
         else:
             dest = np.array(actions, dtype=np.int64)  # a copy: the sonar state must not alias
         if self.fixed_time:

@@ -349,6 +349,21 @@ def _particle_row(  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
+def move_destinations(sonar_cell, actions, move_dest, move_off, off_grid):  # pragma: no cover
+    """``move`` mode: the cell (B, K) each sonar goes to, ``move_dest[sonar_cell, actions]``,
+    and ``off_grid`` (B, K) <- ``move_off[sonar_cell, actions]`` (the moves that would leave
+    the grid), as the numpy fancy indexing, without its per-call cost."""
+    n_env, n_son = actions.shape
+    dest = np.empty((n_env, n_son), dtype=np.int64)
+    for b in range(n_env):
+        for k in range(n_son):
+            c, a = sonar_cell[b, k], actions[b, k]
+            dest[b, k] = move_dest[c, a]
+            off_grid[b, k] = move_off[c, a]
+    return dest
+
+
+@njit(cache=True, nogil=True)
 def advance_and_detect(dest, duration, st, ep):  # pragma: no cover
     """Clock, sonar state and detection of one step, per environment (``st`` the
     :class:`~subsearch_env.types.SearchState`, ``ep`` the
