@@ -86,7 +86,7 @@ class TeamObserver:
         c = self.core
         B, K = c.n_envs, c.n_sonars
         belief = np.empty((B, K, c.n_cells), dtype=np.float32)
-        belief[:] = c.belief[:, None, :]
+        belief[:] = c.observed_belief()[:, None, :]  # (the kernel's float32 copy)
         frac = np.minimum(np.maximum((c.time_s - self._t0) / self._window, 0.0), 1.0)
         time = np.empty((B, K, 1), dtype=np.float32)
         time[:] = frac[:, None, None]
