@@ -79,17 +79,14 @@ class TeamObserver:
         self._cell_xy = np.stack([(ix + 0.5) / core.nx, (iy + 0.5) / core.ny], axis=1).astype(
             np.float32
         )
-        s = core.scenario
-        self._t0, self._window = s.t0_s, s.horizon_s - s.t0_s
 
     def __call__(self) -> dict[str, np.ndarray]:
         c = self.core
         B, K = c.n_envs, c.n_sonars
         belief = np.empty((B, K, c.n_cells), dtype=np.float32)
         belief[:] = c.observed_belief()[:, None, :]  # (the kernel's float32 copy)
-        frac = np.minimum(np.maximum((c.time_s - self._t0) / self._window, 0.0), 1.0)
         time = np.empty((B, K, 1), dtype=np.float32)
-        time[:] = frac[:, None, None]
+        time[:] = c.elapsed[:, None, :]  # (the step kernel's float32 elapsed fraction)
         outside = np.empty((B, K, 1), dtype=np.float32)
         outside[:] = c.observed_outside()[:, None, :]
         obs = {
@@ -321,8 +318,11 @@ class MultiSonarEnv(ParallelEnv):
     # ---------------------------------------------------------------- helpers
     def _observations(self) -> dict[str, dict[str, np.ndarray]]:
         obs = self._observe()
-        rows = [{key: v[0, k] for key, v in obs.items()} for k in range(self.n_sonars)]
-        return dict(zip(self.possible_agents, rows, strict=True))
+        per_agent = [list(v[0]) for v in obs.values()]  # (iterating makes the views in C)
+        keys = list(obs)
+        rows = zip(*per_agent, strict=True)
+        return {agent: dict(zip(keys, row, strict=True))
+                for agent, row in zip(self.possible_agents, rows, strict=True)}
 
     def _infos(self) -> dict[str, dict[str, Any]]:
         c = self.core

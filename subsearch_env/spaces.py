@@ -58,7 +58,10 @@ def check_render_mode(render_mode: str | None, allowed) -> str | None:
 
 def check_actions(actions, n_actions: int, shape: tuple[int, ...]) -> np.ndarray:
     """Validate a batch of discrete actions; a clear ValueError instead of a wrong index."""
-    if not shape and type(actions) is int and 0 <= actions < n_actions:  # the common case
+    if not shape and type(actions) is int and 0 <= actions < n_actions:  # the common cases
+        return np.array(actions, dtype=np.int64)
+    if (type(actions) is list and len(shape) == 1 and len(actions) == shape[0]
+            and all(type(a) is int and 0 <= a < n_actions for a in actions)):
         return np.array(actions, dtype=np.int64)
     arr = np.asarray(actions)
     if arr.dtype.kind not in "iu":
