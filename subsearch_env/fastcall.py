@@ -33,6 +33,11 @@ class FastCall:
         self._entry = None
         self._types: tuple | None = None
 
+    def __reduce__(self):
+        """Pickled as the kernel alone: the copy binds its overload at its first call (a
+        compiled entry point cannot be pickled)."""
+        return FastCall, (self.kernel,)
+
     def _typeof(self, args: tuple) -> tuple:
         return tuple(self.kernel.typeof_pyval(a) for a in args)
 

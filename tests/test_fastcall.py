@@ -53,3 +53,16 @@ def test_core_call_sites_keep_their_types(kwargs):
         if term or trunc:
             env.reset()
         venv.step(rng.integers(venv.single_action_space.n, size=3))
+
+
+def test_an_env_with_bound_kernels_pickles_and_steps_on_alike():
+    import pickle
+
+    env = SubSearchEnv("benchmark", belief_mode="poisson")
+    env.reset(seed=0)
+    env.step(0)
+    copy = pickle.loads(pickle.dumps(env))
+    for a in (1, 2, 3):
+        mine, theirs = env.step(a), copy.step(a)
+        assert np.array_equal(mine[0]["belief"], theirs[0]["belief"])
+        assert mine[1:4] == theirs[1:4]
