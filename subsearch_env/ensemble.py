@@ -130,7 +130,8 @@ def hypot_into(x, y, out):  # pragma: no cover
     The common case (no input huge, tiny, infinite or NaN) is the algorithm of glibc's
     hypot since 2.35 (C. F. Borges, "An improved algorithm for hypot(a, b)", 2019; its
     form without FMA, that of the x86-64 build), so on such a libm the values are libm's
-    to the bit (tests/test_ensemble.py); the rare inputs (:func:`_rare`) are passed to
+    to the bit (tests/test_ensemble.py); with another libm they are this algorithm's, within
+    an ulp of it, the same on every platform. The rare inputs (:func:`_rare`) are passed to
     libm itself."""
     rare = 0
     for i in range(x.shape[0]):
