@@ -46,6 +46,7 @@ from .drift import DriftModel
 from .economics import normalised_costs
 from .ensemble import euclidean_rings
 from .episodes import Episode, EpisodeBank
+from .fastcall import FastCall
 from .grid import MOVES, Grid
 from .scenario import Scenario
 from .sensors import detection_probability, load_catalog
@@ -170,6 +171,12 @@ class SearchCore:
             step_s=float(s.step_s), detection_reward=float(s.detection_reward),
             expected=bool(self._expected),
         )
+        # The per-step kernels, called past numba's dispatch (their argument types are fixed
+        # by this core's construction: :mod:`subsearch_env.fastcall`).
+        self._reset_state = FastCall(kernels.reset_state)
+        self._search_step = FastCall(
+            kernels.particle_search_step if s.belief_mode == "particle"
+            else kernels.poisson_search_step)
         self._no_look = np.zeros((B, K), dtype=np.int64)  # a reset's belief: no look yet
         self._no_look_factor = np.ones((B, K))
         if self.particle:
@@ -203,6 +210,7 @@ class SearchCore:
                 self._relax = np.ones((1, 1))
             if self.fixed_time:
                 self._centre_seq = np.zeros((B, H + 1, 2), dtype=np.int64)  # (ix, iy)
+            self._fixed_prior: RingPrior | None = None  # (fixed_time: built at first use)
 
     # ------------------------------------------------------------------ setup
     def _setup_platforms(self, equipment) -> None:
@@ -269,7 +277,7 @@ class SearchCore:
             if self._ensemble:
                 self._pmf_seq[b] = ep.ring_pmf
                 self._relax[b] = ep.relax
-        kernels.reset_state(envs, starts, self.state, self.constants)
+        self._reset_state(envs, starts, self.state, self.constants)
         if self.particle:
             self._reset_particles(envs)
         self._reset_belief(envs)
@@ -282,8 +290,9 @@ class SearchCore:
         perturbation speeds and headings (:func:`~subsearch_env.belief.lattice_uniforms`,
         two uniforms of the episode's belief stream per target): an unbiased sample of the
         drift model's perturbations that covers them evenly, so that the cloud has no
-        chance holes. It is written and drifted in place in its environment's block of the
-        filter state."""
+        chance holes. The clouds of all of ``envs`` are built and drifted together (in
+        place when their blocks of the filter state are adjacent, else copied into them):
+        each particle's result is that of its own cloud alone."""
         n = self._ppe
         if self.pf is None:  # every block is written at its environment's first reset
             vehicle = self.episodes[int(envs[0])].vehicle
@@ -295,20 +304,26 @@ class SearchCore:
                 resample_threshold=self.scenario.resample_threshold,
                 jitter=self.scenario.resample_jitter,
             )
-        state, uniforms = self.pf.state, np.empty((1, 2 * n))
-        speeds, headings = uniforms[0, :n], uniforms[0, n:]
-        P = self.n_particles
-        for b in envs.tolist():
-            ep = self.episodes[b]
-            rng = ep.belief_rng
-            shifts = rng.random((self.n_targets, 2))
-            for t in range(self.n_targets):
-                speeds[t * P:(t + 1) * P], headings[t * P:(t + 1) * P] = lattice_uniforms(
-                    P, shifts[t])
-            cloud = self.drift.states_from_rows(ep.vehicle[None], n, uniforms,
-                                                out=state.rows(b * n, (b + 1) * n))
-            # without stochastic forcing the generator is never drawn from
-            self.drift._run(cloud, self._transient_dts, rng)
+        eps = [self.episodes[b] for b in envs.tolist()]
+        E, T = len(eps), self.n_targets
+        # each environment's shifts, from its own stream (then, if noisy, its drift noise)
+        shifts = np.array([ep.belief_rng.random((T, 2)) for ep in eps])  # (E, T, 2)
+        speeds, headings = lattice_uniforms(self.n_particles, shifts)  # (E, T, P) each
+        uniforms = np.concatenate([speeds.reshape(E, n), headings.reshape(E, n)], axis=1)
+        rows = np.array([ep.vehicle for ep in eps])
+        adjacent = E == 1 or bool((np.diff(envs) == 1).all())
+        first = int(envs[0]) * n
+        state = self.pf.state
+        cloud = self.drift.states_from_rows(
+            rows, n, uniforms, out=state.rows(first, first + E * n) if adjacent else None)
+        if self._noisy:  # each environment's transient draws from its own stream
+            for i, ep in enumerate(eps):
+                self.drift._run(cloud.rows(i * n, (i + 1) * n), self._transient_dts,
+                                ep.belief_rng)
+        else:  # without stochastic forcing the generator is never drawn from
+            self.drift._run(cloud, self._transient_dts, self._unused_rng)
+        if not adjacent:
+            state.put_blocks(envs, cloud, n)
         self.pf.positions_changed()
 
     # ------------------------------------------------------------------ helpers
@@ -334,8 +349,10 @@ class SearchCore:
             return RingPrior(pmf, index, centres, centre_index, self._inv_counts,
                              self._ring_of, not self._ensemble, self._relax, self.survival)
 
-        if self.fixed_time:
-            return prior(self._pmf_seq, self.steps, self._centre_seq, self.steps)
+        if self.fixed_time:  # the same arrays every step (read at the kernel's step count)
+            if self._fixed_prior is None:
+                self._fixed_prior = prior(self._pmf_seq, self.steps, self._centre_seq, self.steps)
+            return self._fixed_prior
         s = self.scenario
         c = self._interp_envs(self._forecast, self._rows, times)
         cx, cy = self.grid.nearest_cell(c[:, 0], c[:, 1])
@@ -486,8 +503,8 @@ class SearchCore:
         """
         s = self.scenario
         if self.action_mode == "move":
-            dest = self._move_dest[self.sonar_cell, actions]
-            self.off_grid[:] = self._move_off[self.sonar_cell, actions]
+            dest = kernels.move_destinations(self.sonar_cell, actions, self._move_dest,
+                                             self._move_off, self.off_grid)
         else:
             dest = np.array(actions, dtype=np.int64)  # a copy: the sonar state must not alias
         if self.fixed_time:
@@ -498,13 +515,13 @@ class SearchCore:
             transit = np.hypot(ix1 - ix0, iy1 - iy0) * s.cell_size_m / self.speed_ms
             duration = s.step_s + transit.max(axis=1)
         if not self.particle:  # one compiled call: detection, Bayes, rewards
-            return kernels.poisson_search_step(
+            return self._search_step(
                 dest, duration, self.state, self.constants,
                 self._poisson_inputs(self.time_s + duration),
                 self._belief_out(every_row=True), self._threaded,
             )
         self._drift_particles(duration)
-        rewards, terminated, truncated, detected, ess = kernels.particle_search_step(
+        rewards, terminated, truncated, detected, ess = self._search_step(
             dest, duration, self.state, self.constants, self.pf.state.position, self.pf._w,
             self._belief_out(every_row=True), self._threaded,
         )
