@@ -48,12 +48,10 @@ results.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import math
 import numbers
 import operator
-import types
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -535,14 +533,10 @@ class DriftModel:
         # A flat seabed is handled inside the kernel; a bathymetry grid after each sub-step.
         kernel_floor = -self.seabed.depth_m if flat else -math.inf
 
-        # One parallel task's worth of particles (or a one-thread model) runs the serial
-        # copy of the kernel on the calling thread: waking a second thread costs more than
-        # it saves, and so does changing numba's thread count for the call. Otherwise the
-        # model's ``threads`` (default: :func:`subsearch_env.threads.default_threads`).
-        # Results do not depend on it.
-        serial = n <= _BLOCK * _CHUNK or _threads.resolve(self.threads) == 1
-        kernel = _drift_substep_serial if serial else _drift_substep
-        with contextlib.nullcontext() if serial else _threads.limit(self.threads):
+        # One parallel task's worth of particles runs on the calling thread alone: waking a
+        # second thread costs more than it saves. Otherwise the model's ``threads`` (default:
+        # :func:`subsearch_env.threads.default_threads`). Results do not depend on it.
+        with _threads.limit(1 if n <= _BLOCK * _CHUNK else self.threads):
             for dt in dts:
                 if n_active == 0:  # everything rests on the seabed
                     st.time_s += dt
@@ -558,7 +552,7 @@ class DriftModel:
                     values = np.ascontiguousarray(
                         field.velocity(pos, st.time_s + dt), dtype=np.float64
                     )
-                moving, landed = kernel(
+                moving, landed = _drift_substep(
                     pos, vel, pert, st.current, values, field is not None, fx, fy, st.mass,
                     st.volume, st.added_mass_coefficient, st.drag_area, resting, st.time_s, tab,
                     dtab, inv_dz, i_max, dt, kernel_floor, ou_noise, e, sd, ou, dif_noise, dsd,
@@ -884,19 +878,6 @@ def _drift_substep(  # pragma: no cover
         moving += seen
         landed += got
     return moving, landed
-
-
-def _serial_copy(kernel, name: str):
-    """``kernel``'s Python function under another name (its own cache file), compiled
-    without ``parallel`` (``prange`` is then ``range``): the same operations on one thread."""
-    f = kernel.py_func
-    g = types.FunctionType(f.__code__, f.__globals__, name, f.__defaults__, f.__closure__)
-    g.__qualname__ = name
-    g.__doc__ = f.__doc__
-    return njit(cache=True, nogil=True, error_model="numpy")(g)
-
-
-_drift_substep_serial = _serial_copy(_drift_substep, "_drift_substep_serial")
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")

@@ -463,8 +463,8 @@ def test_states_from_rows_writes_into_a_block():
 
 
 def test_serial_and_parallel_kernels_agree():
-    """A one-thread model runs the serial copy of the sub-step kernel, a large call of a
-    default model the parallel one: the same numbers."""
+    """A one-thread model and a large call of a default model (all threads): the same
+    numbers."""
     model, st = _mixed_state(3000, perturbation_correlation_s=3600.0, diffusivity_m2s=0.1)
     one = DriftModel(model.scenario, threads=1)
     ref = st.copy()
