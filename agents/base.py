@@ -214,6 +214,18 @@ def _cells_from_positions(spec: EnvSpec, positions: np.ndarray) -> np.ndarray:
     return ix + spec.nx * iy
 
 
+def env_core(env: Any, index: int, why: str) -> tuple[Any, int]:
+    """The core of the SubSearch env (Gymnasium, vector or PettingZoo) a policy that reads
+    the env plays, and the checked sub-environment ``index``; ``why`` says what the policy
+    reads, for the error when ``env`` is missing."""
+    if env is None:
+        raise ValueError(f"{why}: pass env=")
+    core = getattr(env, "unwrapped", env).core
+    if not 0 <= int(index) < core.n_envs:
+        raise ValueError(f"index={index!r} is outside [0, {core.n_envs - 1}]")
+    return core, int(index)
+
+
 class SearchPolicy:
     """Base of the hand-made policies: turns observations into a :class:`TeamView`, asks
     :meth:`plan` for the team's K actions, and returns them in the caller's form.

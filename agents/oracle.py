@@ -50,7 +50,7 @@ import numpy as np
 
 from subsearch_env.grid import MOVES
 
-from .base import EnvSpec, SearchPolicy, TeamView
+from .base import EnvSpec, SearchPolicy, TeamView, env_core
 
 __all__ = ["LABEL", "OraclePolicy", "intercept_table", "plan_value", "target_cells"]
 
@@ -141,12 +141,8 @@ class OraclePolicy(SearchPolicy):
 
     def __init__(self, spec: EnvSpec, env: Any = None, index: int = 0) -> None:
         super().__init__(spec)
-        if env is None:
-            raise ValueError("policy 'oracle' reads the target's true path: pass env=")
-        self.core = getattr(env, "unwrapped", env).core
-        if not 0 <= int(index) < self.core.n_envs:
-            raise ValueError(f"index={index!r} is outside [0, {self.core.n_envs - 1}]")
-        self.index = int(index)
+        self.core, self.index = env_core(env, index, "policy 'oracle' reads the target's "
+                                         "true path")
         self._tables: list[np.ndarray] | None = None
         self._dest = move_destinations(spec.nx, spec.ny)
 

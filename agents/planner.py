@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from .base import EnvSpec, SearchPolicy, TeamView
+from .base import EnvSpec, SearchPolicy, TeamView, env_core
 from .oracle import move_destinations
 
 __all__ = ["PlannerPolicy", "beam_path", "path_value"]
@@ -140,11 +140,8 @@ class PlannerPolicy(SearchPolicy):
     def __init__(self, spec: EnvSpec, env: Any = None, index: int = 0, width: int = 64,
                  per_cell: int = 4, alpha: float = 0.1) -> None:
         super().__init__(spec)
-        if env is None:
-            raise ValueError("policy 'planner' reads the belief's particle cloud: pass env=")
-        self.core = getattr(env, "unwrapped", env).core
-        if not 0 <= int(index) < self.core.n_envs:
-            raise ValueError(f"index={index!r} is outside [0, {self.core.n_envs - 1}]")
+        self.core, index = env_core(env, index, "policy 'planner' reads the belief's "
+                                    "particle cloud")
         if not self.core.particle:
             raise ValueError("policy 'planner' needs belief_mode='particle' (the model it "
                              f"plans on); this env has {self.core.scenario.belief_mode!r}")
