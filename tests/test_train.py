@@ -247,3 +247,50 @@ def test_team_policy_starts_from_a_single_sonar_policy(run, tmp_path):
     with torch.no_grad():
         torch.testing.assert_close(model.policy.extract_features(team),  # shared extractor
                                    one.features_extractor.net(alone))
+
+
+def test_dagger_rolls_in_the_clone_and_labels_with_the_teacher_from_there(tmp_path):
+    """--dagger-rounds: the clone plays up to the switch step, the planner takes over from
+    the state it left (it plans again from there) and its steps are the samples; replayed
+    alone in the Gymnasium env, the same student and teacher give the same samples."""
+    from agents.networks import SearchActorCritic
+    from agents.ppo import observation_tensors
+    from agents.sb3_features import settings_for
+    from train.ppo import dagger_rollouts, dagger_starts, make_train_env
+
+    a = _args(tmp_path / "dagger", num_envs=1, dagger_episodes=3, bc_policy="planner",
+              set=SHORT + ["forecast_steps=1"])
+    torch.manual_seed(3)
+    net = SearchActorCritic(settings_for(make_train_env(a)[0])).eval()
+    obs, actions, masks, returns = dagger_rollouts(net, a, 0)
+    seeds, switch = dagger_starts(a, 0, 12)
+    assert switch.max() > 0  # a roll-in by the clone happened (uniform over 12 steps)
+    env = SubSearchEnv(scenario="benchmark", horizon_steps=12, forecast_steps=1)
+    planner = make_policy("planner", env=env)
+    row = 0
+    for s, k in zip(seeds, switch, strict=True):
+        ob, info = env.reset(seed=s)
+        planner.reset()
+        for t in range(12):
+            if t < k:
+                with torch.no_grad():
+                    act = int(net.act(observation_tensors(ob, batch=False),
+                                      torch.as_tensor(info["action_mask"])[None])[0])
+            else:
+                if t == k:
+                    planner.reset()
+                act = planner.act(ob, info)
+                np.testing.assert_array_equal(obs["belief"][row], ob["belief"])
+                assert actions[row] == act and masks[row, act]
+                row += 1
+            ob, _, term, trunc, info = env.step(act)
+            if term or trunc:
+                break
+    assert row == len(actions) > 0 and np.isfinite(returns).all()
+    # in a training run: the rounds add their samples after the cloning stage
+    res = train(_args(tmp_path / "dagger-run", bc_steps=64, bc_epochs=1, dagger_rounds=1,
+                      dagger_episodes=4, dagger_epochs=1, total_timesteps=256))
+    stats = json.loads((res.out / "bc.json").read_text())
+    assert stats["bc/samples"] == 64 and stats["bc/dagger_samples"] > 0
+    with pytest.raises(ValueError, match="dagger_rounds=1 needs bc_steps"):
+        train(_args(tmp_path / "dagger-bad", dagger_rounds=1))

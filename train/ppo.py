@@ -139,6 +139,16 @@ class Args:
     """A .npz file of the teacher's data: read when it exists (it must be for the same
     teacher settings), else written after the teacher plays (a slow teacher, e.g. the
     planner, then plays once for several trainings). Empty: play every time."""
+    dagger_rounds: int = 0
+    """DAgger after behaviour cloning (needs --bc-steps): rounds of data aggregation. In
+    each, the clone plays --dagger-episodes new training episodes up to a switch step drawn
+    uniformly over the episode, the teacher takes over from the state the clone left (the
+    planner replans from it) and plays to the end; its steps join the data and the clone
+    is fitted again for --dagger-epochs (train.ppo.dagger_rollouts). 0: none."""
+    dagger_episodes: int = 256
+    """Episodes (teams when K > 1) of each DAgger round, played a.num_envs at a time."""
+    dagger_epochs: int = 10
+    """Passes over the whole data after each DAgger round."""
     threads: int = 1
     """Threads of torch and of the env's numba kernels (0: their defaults). 1 is fastest
     here: a batch of 64 envs is too small for threads to pay off, and two thread pools
@@ -171,6 +181,13 @@ def check_args(a: Args) -> None:
         raise ValueError("eval_every and threads must be >= 0")
     if a.bc_steps < 0 or a.bc_epochs < 1:
         raise ValueError("bc_steps must be >= 0 and bc_epochs >= 1")
+    for name in ("dagger_rounds", "dagger_episodes", "dagger_epochs"):
+        if getattr(a, name) < (0 if name == "dagger_rounds" else 1):
+            raise ValueError(f"{name}={getattr(a, name)!r}: expected an integer >= "
+                             f"{0 if name == 'dagger_rounds' else 1}")
+    if a.dagger_rounds and not a.bc_steps:
+        raise ValueError(f"dagger_rounds={a.dagger_rounds!r} needs bc_steps >= 1 (DAgger "
+                         "starts from the behaviour-cloned policy)")
     if a.bc_policy not in BC_TEACHERS:
         raise ValueError(f"bc_policy={a.bc_policy!r} is not one of {list(BC_TEACHERS)} (the "
                          "policies that see no hidden information)")
@@ -223,6 +240,45 @@ def make_train_env(a: Args):
     return venv, VecMonitor(venv)
 
 
+def batch_env(a: Args, seeds: list[int]):
+    """The env PPO trains on as one batch of ``len(seeds)`` environments (teams of K slots
+    when K > 1), environment (team) b reset with ``seeds[b]``; later episodes continue its
+    stream (same-step autoreset). Returns ``(env, obs, mask, step)``: ``step(actions)`` of
+    one action per slot gives ``(obs, mask, reward, done, detected)`` per slot, ``detected``
+    of the episode that the step ended or continued."""
+    n, K = len(seeds), a.sonars
+    if K == 1:
+        from subsearch_env import SubSearchVectorEnv
+        from subsearch_env.vector import AutoresetMode
+
+        env = SubSearchVectorEnv(n, autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs(a))
+        obs, info = env.reset(seed=list(seeds))
+        every = np.ones((n, env.single_action_space.n), dtype=bool)
+
+        def step(actions):
+            obs, r, term, trunc, info = env.step(actions)
+            done = term | trunc
+            det = info["detected"]
+            if done.any():
+                det = np.where(done, info["final_info"]["detected"], det)
+            return obs, info.get("action_mask", every), r, done, det
+
+        return env, obs, info.get("action_mask", every), step
+
+    from subsearch_env.sb3_multi import ParameterSharingVecEnv
+
+    env = ParameterSharingVecEnv(n_teams=n, n_sonars=K, **env_kwargs(a))
+    env._seeds = [s for s in seeds for _ in range(K)]  # team b: seeds[b] (see the adapter)
+    obs = env.reset()
+
+    def step(actions):
+        obs, r, done, infos = env.step(actions)
+        det = np.array([i.get("detected", False) for i in infos])
+        return obs, env.action_masks(), r, done, det
+
+    return env, obs, env.action_masks(), step
+
+
 def validate(net, a: Args, seeds: list[int]) -> dict[str, float]:
     """Deterministic play of ``net`` (a :class:`~agents.networks.SearchActorCritic`) on the
     first episode of each seed, all in one batch; success rate and mean return."""
@@ -231,32 +287,7 @@ def validate(net, a: Args, seeds: list[int]) -> dict[str, float]:
     from agents.ppo import observation_tensors
 
     n, K = len(seeds), a.sonars
-    if K == 1:
-        from subsearch_env import SubSearchVectorEnv
-
-        env = SubSearchVectorEnv(n, **env_kwargs(a))
-        obs, info = env.reset(seed=seeds)
-
-        every = np.ones((n, env.single_action_space.n), dtype=bool)
-
-        def step(actions):
-            obs, r, term, trunc, info = env.step(actions)
-            return obs, info.get("action_mask", every), r, term | trunc, info["detected"]
-
-        mask = info.get("action_mask", every)
-    else:
-        from subsearch_env.sb3_multi import ParameterSharingVecEnv
-
-        env = ParameterSharingVecEnv(n_teams=n, n_sonars=K, **env_kwargs(a))
-        env._seeds = [s for s in seeds for _ in range(K)]  # team b: seeds[b] (see the adapter)
-        obs = env.reset()
-        mask = env.action_masks()
-
-        def step(actions):
-            obs, r, done, infos = env.step(actions)
-            det = np.array([i.get("detected", False) for i in infos[::K]])
-            return obs, env.action_masks(), r.reshape(n, K).mean(1), done[::K], det
-
+    env, obs, mask, step = batch_env(a, seeds)
     live = np.ones(n, dtype=bool)
     success = np.zeros(n, dtype=bool)
     ret = np.zeros(n)
@@ -265,6 +296,7 @@ def validate(net, a: Args, seeds: list[int]) -> dict[str, float]:
             actions = net.act(observation_tensors(obs, batch=True),
                               torch.as_tensor(np.asarray(mask, dtype=bool))).numpy()
             obs, mask, r, done, det = step(actions)
+            r, done, det = r.reshape(n, K).mean(1), done[::K], det[::K]
             ret[live] += r[live]
             ended = live & done
             success[ended] = det[ended]
@@ -285,6 +317,29 @@ def bc_seed(seed: int) -> int:
                                  .generate_state(1)[0] & 0x7FFFFFFF)
 
 
+def discounted_returns(R: np.ndarray, D: np.ndarray, gamma: float) -> np.ndarray:
+    """(T, slots) discounted returns-to-go of rewards ``R`` with episode ends ``D`` (a
+    return stops at its episode's end; one cut by the end of the data is bootstrapped
+    with 0)."""
+    G = np.zeros(R.shape)
+    acc = np.zeros(R.shape[1:])
+    for t in range(len(R) - 1, -1, -1):
+        acc = R[t] + gamma * acc * ~D[t]
+        G[t] = acc
+    return G
+
+
+def teacher_actions(policy, obs: dict[str, np.ndarray], b: int, K: int) -> list[int]:
+    """The K actions of ``policy`` for environment (team) ``b`` of a batch's ``obs``, one
+    per slot: K = 1 its Gymnasium observation, K > 1 the team's (the joint plan)."""
+    if K == 1:
+        return [policy.act({k: v[b] for k, v in obs.items()}, None)]
+    names = [f"sonar_{k}" for k in range(K)]
+    acts = policy.act({n: {k: v[b * K + j] for k, v in obs.items()}
+                       for j, n in enumerate(names)}, None)
+    return [acts[n] for n in names]
+
+
 def teacher_rollouts(a: Args, n_steps: int) -> tuple[dict[str, np.ndarray], np.ndarray,
                                                       np.ndarray, np.ndarray]:
     """Play the teacher ``a.bc_policy`` (default greedy, :mod:`agents.greedy`) for about
@@ -297,41 +352,15 @@ def teacher_rollouts(a: Args, n_steps: int) -> tuple[dict[str, np.ndarray], np.n
 
     base = bc_seed(a.seed)
     K = a.sonars
-    if K == 1:
-        from subsearch_env import SubSearchVectorEnv
-        from subsearch_env.vector import AutoresetMode
-
-        env = SubSearchVectorEnv(a.num_envs, autoreset_mode=AutoresetMode.SAME_STEP,
-                                 **env_kwargs(a))
-        obs, info = env.reset(seed=[base + b for b in range(a.num_envs)])
-        n_actions = env.single_action_space.n
-        every = np.ones((a.num_envs, n_actions), dtype=bool)
-
-        def step(actions):
-            obs, r, term, trunc, info = env.step(actions)
-            return obs, info.get("action_mask", every), r, term | trunc
-
-        mask = info.get("action_mask", every)
-    else:
-        from subsearch_env.sb3_multi import ParameterSharingVecEnv
-
-        env = ParameterSharingVecEnv(n_teams=a.num_envs, n_sonars=K, **env_kwargs(a))
-        env.seed(base)  # team b: base + b K (the adapter's seeding)
-        obs = env.reset()
-        n_actions = env.action_space.n
-
-        def step(actions):
-            obs, r, done, _ = env.step(actions)
-            return obs, env.action_masks(), r, done
-
-        mask = env.action_masks()
+    # environment (team) b: seed base + b K, as the adapter's own seed(base) numbers them
+    env, obs, mask, step = batch_env(a, [base + b * K for b in range(a.num_envs)])
+    n_actions = mask.shape[1]
     spec = EnvSpec.of(env)
     teams = a.num_envs
     policies = [make_policy(a.bc_policy, env=env, spec=spec, index=b) for b in range(teams)]
     slots = teams * K
     T = max(1, math.ceil(n_steps / slots))
     keys = list(obs)
-    names = [f"sonar_{k}" for k in range(K)]
     Obs = {k: np.empty((T, *v.shape), dtype=np.float32) for k, v in obs.items()}
     A = np.empty((T, slots), dtype=np.int64)
     M = np.empty((T, slots, n_actions), dtype=bool)
@@ -342,21 +371,12 @@ def teacher_rollouts(a: Args, n_steps: int) -> tuple[dict[str, np.ndarray], np.n
             Obs[k][t] = obs[k]
         M[t] = mask
         for b in range(teams):
-            if K == 1:
-                A[t, b] = policies[b].act({k: obs[k][b] for k in keys}, None)
-            else:
-                team = {names[j]: {k: obs[k][b * K + j] for k in keys} for j in range(K)}
-                acts = policies[b].act(team, None)
-                A[t, b * K : (b + 1) * K] = [acts[n] for n in names]
-        obs, mask, R[t], D[t] = step(A[t])
+            A[t, b * K : (b + 1) * K] = teacher_actions(policies[b], obs, b, K)
+        obs, mask, R[t], D[t], _ = step(A[t])
         for b in np.flatnonzero(D[t][::K]):
             policies[b].reset()
     env.close()
-    G = np.zeros((T, slots))
-    acc = np.zeros(slots)
-    for t in range(T - 1, -1, -1):
-        acc = R[t] + a.gamma * acc * ~D[t]
-        G[t] = acc
+    G = discounted_returns(R, D, a.gamma)
     flat = {k: v.reshape(T * slots, *v.shape[2:]) for k, v in Obs.items()}
     return flat, A.reshape(-1), M.reshape(T * slots, -1), G.reshape(-1).astype(np.float32)
 
@@ -391,27 +411,123 @@ def teacher_data(a: Args):
     return obs, actions, masks, returns
 
 
-def behaviour_clone(model, a: Args, log=None) -> dict[str, float]:
-    """Warm start: fit ``model``'s policy to the teacher's actions (cross-entropy) and its
-    value to the teacher's discounted returns (MSE, weight ``a.vf_coef``) on
-    :func:`teacher_rollouts`
-    of ``a.bc_steps`` steps, ``a.bc_epochs`` passes in minibatches of ``a.batch_size``,
-    with the model's own Adam at ``a.bc_learning_rate``. PPO then starts from this policy
-    (an actor that acts like greedy and a critic that knows what greedy's states are worth,
-    so the first PPO updates do not wreck the actor). Returns the last epoch's losses and
-    the agreement with greedy."""
+DAGGER_SEED_TAG = 0xDA66E
+
+
+def dagger_starts(a: Args, round_: int, horizon: int) -> tuple[list[int], np.ndarray]:
+    """The seeds (training range, a stream of their own per round) and the switch steps
+    (uniform in [0, horizon)) of the ``a.dagger_episodes`` episodes of DAgger round
+    ``round_``."""
+    ss = np.random.SeedSequence([int(a.seed), DAGGER_SEED_TAG, int(round_)])
+    base = TRAIN_SEED_BASE + int(ss.generate_state(1)[0] & 0x7FFFFFFF)
+    u = np.random.default_rng(ss).random(a.dagger_episodes)
+    return [base + i for i in range(a.dagger_episodes)], (u * horizon).astype(np.int64)
+
+
+def dagger_rollouts(net, a: Args, round_: int) -> tuple[dict[str, np.ndarray], np.ndarray,
+                                                        np.ndarray, np.ndarray]:
+    """DAgger's data for round ``round_`` (a student roll-in, a teacher roll-out): the first
+    episode of each of ``a.dagger_episodes`` new training streams (a stream of their own per
+    round), ``a.num_envs`` at a time. In each, ``net`` (a
+    :class:`~agents.networks.SearchActorCritic`, deterministic) plays up to a switch step
+    drawn uniformly from [0, horizon); there the teacher ``a.bc_policy`` takes over (its
+    ``reset()``: a policy that keeps a plan, the planner, plans again from the state the
+    student left) and plays to the episode's end. The teacher's steps are the samples, as in
+    :func:`teacher_rollouts` (observations, actions, masks, discounted returns)."""
     import torch
 
-    obs, actions, masks, returns = teacher_data(a)
-    n = len(actions)
-    policy = model.policy
-    for g in policy.optimizer.param_groups:
+    from agents import EnvSpec, make_policy
+    from agents.ppo import observation_tensors
+
+    K = a.sonars
+    seeds, _ = dagger_starts(a, round_, 1)
+    parts: list[tuple] = []
+    for first in range(0, a.dagger_episodes, a.num_envs):
+        n = min(a.num_envs, a.dagger_episodes - first)
+        env, obs, mask, step = batch_env(a, seeds[first : first + n])
+        spec = EnvSpec.of(env)
+        switch = dagger_starts(a, round_, spec.horizon_steps)[1][first : first + n]
+        teachers = [make_policy(a.bc_policy, env=env, spec=spec, index=b) for b in range(n)]
+        live = np.ones(n, dtype=bool)
+        rows: list[tuple] = []
+        t = 0
+        while live.any():
+            with torch.no_grad():
+                acts = net.act(observation_tensors(obs, batch=True),
+                               torch.as_tensor(np.asarray(mask, dtype=bool))).numpy()
+            teach = live & (t >= switch)
+            for b in np.flatnonzero(teach):
+                if t == switch[b]:
+                    teachers[b].reset()  # take over from here
+                acts[b * K : (b + 1) * K] = teacher_actions(teachers[b], obs, b, K)
+            sel = np.repeat(teach, K)
+            rows.append(({k: v[sel] for k, v in obs.items()}, acts[sel], mask[sel], sel))
+            obs, mask, r, done, _ = step(acts)
+            rows[-1] += (r, done)
+            live &= ~done[::K]
+            t += 1
+        env.close()
+        G = discounted_returns(np.stack([row[4] for row in rows]),
+                               np.stack([row[5] for row in rows]), a.gamma)
+        parts += [(row[0], row[1], row[2], G[i][row[3]]) for i, row in enumerate(rows)]
+    obs = {k: np.concatenate([p[0][k] for p in parts]).astype(np.float32) for k in parts[0][0]}
+    return (obs, np.concatenate([p[1] for p in parts]).astype(np.int64),
+            np.concatenate([p[2] for p in parts]).astype(bool),
+            np.concatenate([p[3] for p in parts]).astype(np.float32))
+
+
+def behaviour_clone(model, a: Args, log=None) -> dict[str, Any]:
+    """Warm start: fit ``model``'s policy to the teacher's actions (cross-entropy) and its
+    value to the teacher's discounted returns (MSE, weight ``a.vf_coef``) on
+    :func:`teacher_data` (``a.bc_steps`` steps), ``a.bc_epochs`` passes in minibatches of
+    ``a.batch_size``, with the model's own Adam at ``a.bc_learning_rate``; then
+    ``a.dagger_rounds`` rounds of DAgger (:func:`dagger_rollouts` added to the data, then
+    ``a.dagger_epochs`` passes over all of it). PPO then starts from this policy (an actor
+    that acts like the teacher and a critic that knows what the teacher's states are worth,
+    so the first PPO updates do not wreck the actor). Returns the last epoch's losses and
+    the agreement with the teacher."""
+    from agents.ppo import _sb3_network
+
+    data = teacher_data(a)
+    for g in model.policy.optimizer.param_groups:
         g["lr"] = a.bc_learning_rate
     rng = np.random.default_rng(a.seed)
+    stats = _fit_to_teacher(model, a, data, a.bc_epochs, rng, log, "behaviour cloning")
+    stats["bc/samples"] = float(len(data[1]))
+    history = []
+    for r in range(a.dagger_rounds):
+        if a.eval_every:  # the clone before this round (PPO's start validates the last)
+            res = validate(_sb3_network(model), a, validation_seeds(a.seed, a.eval_episodes))
+            history.append(res["success_rate"])
+            if log is not None:
+                log(f"validation before DAgger round {r + 1}: {res}")
+        new = dagger_rollouts(_sb3_network(model), a, r)
+        if log is not None:
+            log(f"DAgger round {r + 1}/{a.dagger_rounds}: {len(new[1])} teacher samples from "
+                "the clone's states")
+        data = ({k: np.concatenate([v, new[0][k]]) for k, v in data[0].items()},
+                *(np.concatenate([x, y]) for x, y in zip(data[1:], new[1:], strict=True)))
+        stats = {**_fit_to_teacher(model, a, data, a.dagger_epochs, rng, log,
+                                   f"DAgger round {r + 1}"),
+                 "bc/samples": stats["bc/samples"],
+                 "bc/dagger_samples": float(len(data[1])) - stats["bc/samples"]}
+    if history:
+        stats["bc/validation_before_rounds"] = history
+    return stats
+
+
+def _fit_to_teacher(model, a: Args, data, epochs: int, rng, log, what: str) -> dict[str, float]:
+    """``epochs`` passes of the cross-entropy + value fit over ``data`` (obs, actions, masks,
+    returns) in shuffled minibatches; the last epoch's mean losses and agreement."""
+    import torch
+
+    obs, actions, masks, returns = data
+    n = len(actions)
+    policy = model.policy
     maskable = a.algo == "maskable"
     stats: dict[str, float] = {}
     policy.set_training_mode(True)
-    for epoch in range(a.bc_epochs):
+    for epoch in range(epochs):
         order = rng.permutation(n)
         tot = {"bc/policy_loss": 0.0, "bc/value_loss": 0.0, "bc/agreement": 0.0}
         for start in range(0, n, a.batch_size):
@@ -438,10 +554,9 @@ def behaviour_clone(model, a: Args, log=None) -> dict[str, float]:
             tot["bc/agreement"] += w * float(agree)
         stats = tot
         if log is not None:
-            log(f"behaviour cloning epoch {epoch + 1}/{a.bc_epochs}: "
+            log(f"{what} epoch {epoch + 1}/{epochs}: "
                 + ", ".join(f"{k[3:]} {v:.4f}" for k, v in tot.items()))
     policy.set_training_mode(False)
-    stats["bc/samples"] = float(n)
     return stats
 
 
