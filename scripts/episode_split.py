@@ -16,7 +16,8 @@ each episode's hidden facts from the env (never shown to a policy):
 
 and prints (and with ``--out`` writes) a Markdown table: per group, the episodes, each
 policy's success rate and the paired difference in success of ``--policy`` (default
-``ppo``) against greedy with a normal 95% CI. ``--csv`` writes the per-episode table.
+``ppo``) against greedy (``--against``: a list) with a normal 95% CI. ``--csv`` writes the
+per-episode table.
 Distance and current are cut at their terciles on these episodes.
 """
 
@@ -68,19 +69,21 @@ def groups(f: dict[str, np.ndarray]) -> list[tuple[str, np.ndarray]]:
     return out
 
 
-def table(records: dict, f: dict[str, np.ndarray], policy: str) -> str:
+def table(records: dict, f: dict[str, np.ndarray], policy: str,
+          against: tuple[str, ...] = ("greedy",)) -> str:
     names = list(records)
     head = ["group", "episodes", *[f"{n} success" for n in names],
-            f"Δ {policy} − greedy [95% CI]"]
+            *[f"Δ {policy} − {r} [95% CI]" for r in against]]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, m in groups(f):
         n = int(m.sum())
         cells = [label, str(n)]
         cells += [f"{100 * records[k].detected[m].mean():.1f}%" for k in names]
-        d = records[policy].detected[m].astype(float) - records["greedy"].detected[m]
-        half = 1.96 * d.std(ddof=1) / math.sqrt(n) if n > 1 else math.nan
-        cells.append(f"{100 * d.mean():+.1f} [{100 * (d.mean() - half):+.1f}, "
-                     f"{100 * (d.mean() + half):+.1f}] pp")
+        for r in against:
+            d = records[policy].detected[m].astype(float) - records[r].detected[m]
+            half = 1.96 * d.std(ddof=1) / math.sqrt(n) if n > 1 else math.nan
+            cells.append(f"{100 * d.mean():+.1f} [{100 * (d.mean() - half):+.1f}, "
+                         f"{100 * (d.mean() + half):+.1f}] pp")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -95,11 +98,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenario", default="benchmark")
     p.add_argument("--policies", default="greedy,ppo,oracle")
     p.add_argument("--policy", default="ppo", help="the policy compared with greedy")
+    p.add_argument("--against", default="greedy",
+                   help="comma list of policies (among --policies) to pair --policy with, "
+                   "one Δ column each")
     p.add_argument("--ppo-path", default=None)
     p.add_argument("--out", type=Path, default=None, help="write the Markdown table here")
     p.add_argument("--csv", type=Path, default=None, help="write per-episode rows here")
     a = p.parse_args(argv)
     names = [s.strip() for s in a.policies.split(",") if s.strip()]
+    against = tuple(s.strip() for s in a.against.split(",") if s.strip())
+    missing = [r for r in (a.policy, *against) if r not in names]
+    if missing:
+        p.error(f"--policy/--against {missing} must be among --policies {names}")
     kw = {"ppo": {"path": a.ppo_path}} if a.ppo_path else {}
     ev = evaluate(a.scenario, names, episodes=a.episodes, seed=a.seed, sonars=a.sonars,
                   policy_kwargs=kw, progress=True)
@@ -107,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     f = episode_facts(seeds, a.scenario)
     text = (f"Episodes {a.episodes} of `subsearch evaluate --seed {a.seed} --sonars "
             f"{a.sonars}` on `{a.scenario}`; `python scripts/episode_split.py "
-            f"{' '.join(argv) if argv else ''}`.\n\n" + table(ev.records, f, a.policy))
+            f"{' '.join(argv) if argv else ''}`.\n\n" + table(ev.records, f, a.policy, against))
     print(text, end="")
     if a.out is not None:
         a.out.parent.mkdir(parents=True, exist_ok=True)
