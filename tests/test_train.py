@@ -174,6 +174,8 @@ def test_behaviour_cloning_warm_start_imitates_greedy(tmp_path):
     res = train(a)
     stats = json.loads((res.out / "bc.json").read_text())
     assert stats["bc/samples"] == 512 and 0.0 <= stats["bc/agreement"] <= 1.0
+    clone, card = load_network(res.out / "warm-start.pt")  # the warm start alone, safe format
+    assert card["training"]["stage"].startswith("warm start") and card["validation"] is None
     assert res.num_timesteps >= 512
     # --bc-data: the teacher's data is written once, then read back for the same settings
     from train.ppo import teacher_data
