@@ -29,13 +29,11 @@ Results never depend on the thread count or the layer.
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
 import functools
 import numbers
 import os
 import sys
-from collections.abc import Iterator
 
 import numba
 
@@ -111,10 +109,31 @@ def _parse(value, what: str) -> int | None:
     return n
 
 
+def _count_functions():
+    """numba's get and set of the calling thread's count. Once the layer has started, its
+    C functions themselves (kept after the first look): the public
+    ``numba.get_num_threads``/``set_num_threads`` take a process-wide ``multiprocessing``
+    lock on every call, most of the cost of a :func:`limit` (paid at every small drift
+    call of a single env's step). Before, or if numba renames them, the public ones (which
+    also start the layer)."""
+    fast = _state.get("counts")
+    if fast is not None:
+        return fast
+    from numba.np.ufunc import parallel
+
+    if parallel._is_initialized:
+        get = getattr(parallel, "_get_num_threads", None)
+        put = getattr(parallel, "_set_num_threads", None)
+        if get is not None and put is not None:
+            _state["counts"] = (get, put)
+            return get, put
+    return numba.get_num_threads, numba.set_num_threads
+
+
 def default_threads() -> int:
     """Threads a kernel may use when no ``threads=`` is given: numba's count for the
     calling thread, capped by ``SUBSEARCH_THREADS``."""
-    n = numba.get_num_threads()
+    n = _count_functions()[0]()
     cap = _parse(os.environ.get(ENV_VAR), ENV_VAR)
     return n if cap is None else min(n, cap)
 
@@ -131,19 +150,27 @@ def resolve(threads: int | None) -> int:
     return max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS))
 
 
-@contextlib.contextmanager
-def limit(threads: int | None) -> Iterator[int]:
-    """Run the body's kernels on at most ``resolve(threads)`` threads (numba's count is per
-    calling thread; restored on exit). Yields the count."""
-    n = resolve(threads)
-    before = numba.get_num_threads()
-    if n != before:
-        numba.set_num_threads(n)
-    try:
-        yield n
-    finally:
-        if numba.get_num_threads() != before:
-            numba.set_num_threads(before)
+class limit:  # noqa: N801 (used as a function: ``with limit(n) as count``)
+    """Context: the body's kernels run on at most ``resolve(threads)`` threads (numba's
+    count is per calling thread; restored on exit). ``as`` gives the count. A class rather
+    than a generator context: it wraps every small drift call, where microseconds count."""
+
+    __slots__ = ("count", "_before", "_put")
+
+    def __init__(self, threads: int | None) -> None:
+        self.count = resolve(threads)
+
+    def __enter__(self) -> int:
+        get, put = _count_functions()
+        self._before = before = get()
+        self._put = put if self.count != before else None
+        if self._put is not None:
+            put(self.count)
+        return self.count
+
+    def __exit__(self, *exc) -> None:
+        if self._put is not None:
+            self._put(self._before)
 
 
 def honour(method):
