@@ -849,7 +849,8 @@ def train(a: Args, extra_callbacks: list | None = None) -> TrainResult:
         bc_stats["bc/wall_s"] = round(time.perf_counter() - t_bc, 1)
         (out / "bc.json").write_text(json.dumps(bc_stats, indent=2) + "\n")
         # the warm start alone, in the safe format: a later run can start PPO from it
-        # (--init-policy OUT/warm-start.pt) without playing the teacher again; never a shipped policy
+        # (--init-policy OUT/warm-start.pt) without playing the teacher again; never a
+        # shipped policy
         card = model_card(a, model, bc_stats["bc/wall_s"], None)
         card["training"]["stage"] = "warm start only (before PPO)"
         export_sb3(model, out / "warm-start.pt", card)
