@@ -296,3 +296,29 @@ def test_dagger_rolls_in_the_clone_and_labels_with_the_teacher_from_there(tmp_pa
     assert stats["bc/samples"] == 64 and stats["bc/dagger_samples"] > 0
     with pytest.raises(ValueError, match="dagger_rounds=1 needs bc_steps"):
         train(_args(tmp_path / "dagger-bad", dagger_rounds=1))
+
+
+def test_teacher_agreement_script_counts_the_networks_own_moves(run, tmp_path):
+    """scripts/teacher_agreement.py: a network agrees with its own moves everywhere and with
+    any other move nowhere; a cache sample of the wrong size is refused."""
+    import importlib.util
+
+    import torch
+
+    from agents.ppo import observation_tensors
+    from train.ppo import teacher_rollouts
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "teacher_agreement.py"
+    spec = importlib.util.spec_from_file_location("teacher_agreement", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    obs, _, masks, _ = teacher_rollouts(_args(tmp_path / "t"), 64)
+    net, _ = load_network(run.policy)
+    with torch.no_grad():
+        own = net.act(observation_tensors(obs, batch=True), torch.as_tensor(masks)).numpy()
+    assert script.agreement(str(run.policy), obs, own, masks) == 1.0
+    assert script.agreement(str(run.policy), obs, (own + 1) % masks.shape[1], masks) == 0.0
+    cache = tmp_path / "c.npz"
+    np.savez(cache, actions=np.zeros(4, dtype=np.int64), masks=np.ones((4, 9), dtype=bool))
+    with pytest.raises(ValueError, match="steps=5"):
+        script.cached_sample(str(cache), 5, 0)
