@@ -322,3 +322,22 @@ def test_teacher_agreement_script_counts_the_networks_own_moves(run, tmp_path):
     np.savez(cache, actions=np.zeros(4, dtype=np.int64), masks=np.ones((4, 9), dtype=bool))
     with pytest.raises(ValueError, match="steps=5"):
         script.cached_sample(str(cache), 5, 0)
+
+
+def test_teacher_play_in_worker_processes_gives_the_same_data(tmp_path):
+    """--bc-workers: the streams split over processes give the one-process data, bit for
+    bit, in stream order."""
+    from train.ppo import check_args, teacher_rollouts
+
+    a = _args(tmp_path / "w", num_envs=4)
+    one = teacher_rollouts(a, 96)
+    a.bc_workers = 3  # shares of 2, 1 and 1 streams
+    split = teacher_rollouts(a, 96)
+    assert set(one[0]) == set(split[0])
+    for k in one[0]:
+        np.testing.assert_array_equal(one[0][k], split[0][k])
+    for x, y in zip(one[1:], split[1:], strict=True):
+        np.testing.assert_array_equal(x, y)
+    a.bc_workers = 5
+    with pytest.raises(ValueError, match="bc_workers=5"):
+        check_args(a)

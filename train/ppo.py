@@ -135,6 +135,11 @@ class Args:
     """Passes over the greedy data in the behaviour cloning stage."""
     bc_learning_rate: float = 1e-3
     """Adam learning rate of the behaviour cloning stage."""
+    bc_workers: int = 1
+    """Processes that play the teacher for --bc-steps, each a contiguous share of the
+    num_envs streams (every stream is the same whatever is played beside it, so the data
+    are the same for any count; train.ppo.teacher_rollouts). 2 on a 2-core machine halves
+    the planner's play."""
     bc_data: str = ""
     """A .npz file of the teacher's data: read when it exists (it must be for the same
     teacher settings), else written after the teacher plays (a slow teacher, e.g. the
@@ -181,6 +186,9 @@ def check_args(a: Args) -> None:
         raise ValueError("eval_every and threads must be >= 0")
     if a.bc_steps < 0 or a.bc_epochs < 1:
         raise ValueError("bc_steps must be >= 0 and bc_epochs >= 1")
+    if not 1 <= a.bc_workers <= a.num_envs:
+        raise ValueError(f"bc_workers={a.bc_workers!r}: expected an integer in [1, num_envs="
+                         f"{a.num_envs}] (each worker plays at least one stream)")
     for name in ("dagger_rounds", "dagger_episodes", "dagger_epochs"):
         if getattr(a, name) < (0 if name == "dagger_rounds" else 1):
             raise ValueError(f"{name}={getattr(a, name)!r}: expected an integer >= "
@@ -347,27 +355,59 @@ def teacher_rollouts(a: Args, n_steps: int) -> tuple[dict[str, np.ndarray], np.n
     the training range, a stream of their own), in the env PPO trains on: the observations
     of every agent, the teacher's actions (K > 1: the team's joint plan, e.g. greedy's
     assignment), the action masks and the discounted returns (``a.gamma``; an episode cut by
-    the end of the data is bootstrapped with 0)."""
+    the end of the data is bootstrapped with 0). With ``a.bc_workers`` > 1 the streams are
+    played in that many processes, a contiguous share each, and joined in stream order:
+    the same data as one process."""
+    T = max(1, math.ceil(n_steps / (a.num_envs * a.sonars)))
+    shares = [s.tolist() for s in np.array_split(np.arange(a.num_envs), a.bc_workers)]
+    if len(shares) == 1:
+        parts = [_teacher_play(a, T, shares[0])]
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        # spawn: a fresh interpreter, no copy of this process's torch and numba thread pools
+        with ProcessPoolExecutor(len(shares),
+                                 mp_context=multiprocessing.get_context("spawn")) as pool:
+            n = len(shares)
+            parts = list(pool.map(_teacher_play, [a] * n, [T] * n, shares, [True] * n))
+    Obs = {k: np.concatenate([p[0][k] for p in parts], axis=1) for k in parts[0][0]}
+    A, M, R, D = (np.concatenate([p[i] for p in parts], axis=1) for i in range(1, 5))
+    G = discounted_returns(R, D, a.gamma)
+    n = A.size  # T x slots
+    flat = {k: v.reshape(n, *v.shape[2:]) for k, v in Obs.items()}
+    return flat, A.reshape(n), M.reshape(n, -1), G.reshape(n).astype(np.float32)
+
+
+def _teacher_play(a: Args, T: int, streams: list[int], worker: bool = False):
+    """``T`` steps of the teacher on the training streams ``streams`` (indices among
+    ``a.num_envs``): observations (T, slots, ...), actions, masks, rewards and episode ends
+    (T, slots), slots in stream order. ``worker``: in a process of its own, which first
+    takes ``a.threads``."""
     from agents import EnvSpec, make_policy
 
+    if worker and a.threads:  # a new process starts with the libraries' defaults
+        import numba
+        import torch
+
+        torch.set_num_threads(a.threads)
+        numba.set_num_threads(min(a.threads, numba.config.NUMBA_NUM_THREADS))
     base = bc_seed(a.seed)
     K = a.sonars
-    # environment (team) b: seed base + b K, as the adapter's own seed(base) numbers them
-    env, obs, mask, step = batch_env(a, [base + b * K for b in range(a.num_envs)])
+    # stream b: seed base + b K, as the adapter's own seed(base) numbers them
+    env, obs, mask, step = batch_env(a, [base + b * K for b in streams])
     n_actions = mask.shape[1]
     spec = EnvSpec.of(env)
-    teams = a.num_envs
+    teams = len(streams)
     policies = [make_policy(a.bc_policy, env=env, spec=spec, index=b) for b in range(teams)]
     slots = teams * K
-    T = max(1, math.ceil(n_steps / slots))
-    keys = list(obs)
     Obs = {k: np.empty((T, *v.shape), dtype=np.float32) for k, v in obs.items()}
     A = np.empty((T, slots), dtype=np.int64)
     M = np.empty((T, slots, n_actions), dtype=bool)
     R = np.empty((T, slots))
     D = np.empty((T, slots), dtype=bool)
     for t in range(T):
-        for k in keys:
+        for k in Obs:
             Obs[k][t] = obs[k]
         M[t] = mask
         for b in range(teams):
@@ -376,9 +416,7 @@ def teacher_rollouts(a: Args, n_steps: int) -> tuple[dict[str, np.ndarray], np.n
         for b in np.flatnonzero(D[t][::K]):
             policies[b].reset()
     env.close()
-    G = discounted_returns(R, D, a.gamma)
-    flat = {k: v.reshape(T * slots, *v.shape[2:]) for k, v in Obs.items()}
-    return flat, A.reshape(-1), M.reshape(T * slots, -1), G.reshape(-1).astype(np.float32)
+    return Obs, A, M, R, D
 
 
 def _teacher_key(a: Args) -> dict[str, Any]:
