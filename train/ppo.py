@@ -248,6 +248,17 @@ def make_train_env(a: Args):
     return venv, VecMonitor(venv)
 
 
+def use_threads(threads: int) -> None:
+    """Run torch and the env's numba kernels in this process on ``threads`` threads (numba:
+    at most its own count); 0 leaves both libraries' defaults."""
+    if threads:
+        import numba
+        import torch
+
+        torch.set_num_threads(threads)
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+
+
 def batch_env(a: Args, seeds: list[int]):
     """The env PPO trains on as one batch of ``len(seeds)`` environments (teams of K slots
     when K > 1), environment (team) b reset with ``seeds[b]``; later episodes continue its
@@ -386,12 +397,8 @@ def _teacher_play(a: Args, T: int, streams: list[int], worker: bool = False):
     takes ``a.threads``."""
     from agents import EnvSpec, make_policy
 
-    if worker and a.threads:  # a new process starts with the libraries' defaults
-        import numba
-        import torch
-
-        torch.set_num_threads(a.threads)
-        numba.set_num_threads(min(a.threads, numba.config.NUMBA_NUM_THREADS))
+    if worker:  # a new process starts with the libraries' defaults
+        use_threads(a.threads)
     base = bc_seed(a.seed)
     K = a.sonars
     # stream b: seed base + b K, as the adapter's own seed(base) numbers them
@@ -479,12 +486,15 @@ def dagger_rollouts(net, a: Args, round_: int) -> tuple[dict[str, np.ndarray], n
 
     K = a.sonars
     seeds, _ = dagger_starts(a, round_, 1)
+    switches = None  # every round's switch steps, once the env gives the horizon
     parts: list[tuple] = []
     for first in range(0, a.dagger_episodes, a.num_envs):
         n = min(a.num_envs, a.dagger_episodes - first)
         env, obs, mask, step = batch_env(a, seeds[first : first + n])
         spec = EnvSpec.of(env)
-        switch = dagger_starts(a, round_, spec.horizon_steps)[1][first : first + n]
+        if switches is None:
+            switches = dagger_starts(a, round_, spec.horizon_steps)[1]
+        switch = switches[first : first + n]
         teachers = [make_policy(a.bc_policy, env=env, spec=spec, index=b) for b in range(n)]
         live = np.ones(n, dtype=bool)
         rows: list[tuple] = []
@@ -820,7 +830,6 @@ def train(a: Args, extra_callbacks: list | None = None) -> TrainResult:
     again. ``extra_callbacks``: more SB3 callbacks (tests use one that interrupts).
     """
     check_args(a)
-    import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.utils import set_random_seed
 
@@ -830,11 +839,7 @@ def train(a: Args, extra_callbacks: list | None = None) -> TrainResult:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     ckpt = out / "checkpoint.zip"
-    if a.threads:
-        import numba
-
-        torch.set_num_threads(a.threads)
-        numba.set_num_threads(min(a.threads, numba.config.NUMBA_NUM_THREADS))
+    use_threads(a.threads)
 
     # seeding: torch, numpy, random here; the env streams from train_seeds (not SB3's seed)
     set_random_seed(a.seed)
