@@ -177,6 +177,15 @@ def test_behaviour_cloning_warm_start_imitates_greedy(tmp_path):
     clone, card = load_network(res.out / "warm-start.pt")  # the warm start alone, safe format
     assert card["training"]["stage"].startswith("warm start") and card["validation"] is None
     assert res.num_timesteps >= 512
+    # the card: the whole run's wall time beside the PPO stage's, the warm start's figures,
+    # a command that a shell splits back into the same arguments
+    t = json.loads(res.policy.with_suffix(".json").read_text())["training"]
+    assert t["total_wall_time_s"] >= t["wall_time_s"] + t["bc"]["bc/wall_s"] - 0.2
+    assert t["bc"]["bc/samples"] == 512
+    import shlex
+
+    assert shlex.split(t["command"])[:2] == ["subsearch", "train"]
+    assert "forecast_steps=2" in shlex.split(t["command"])
     # --bc-data: the teacher's data is written once, then read back for the same settings
     from train.ppo import teacher_data
 
@@ -341,3 +350,56 @@ def test_teacher_play_in_worker_processes_gives_the_same_data(tmp_path):
     a.bc_workers = 5
     with pytest.raises(ValueError, match="bc_workers=5"):
         check_args(a)
+
+
+def test_clone_fit_one_pass_cosine_schedule_and_threads(tmp_path):
+    """The clone's fit: one forward pass gives what evaluate_actions and get_distribution
+    give; --bc-schedule cosine takes the rate from --bc-learning-rate down to ~0 over the
+    fit and restores it; --bc-threads is torch's count only during the fit."""
+    from sb3_contrib import MaskablePPO
+
+    from agents.sb3_features import policy_kwargs, settings_for
+    from train.ppo import (
+        _fit_to_teacher,
+        _policy_outputs,
+        check_args,
+        make_train_env,
+        teacher_rollouts,
+    )
+
+    a = _args(tmp_path / "fit", bc_schedule="cosine", bc_threads=2, batch_size=32,
+              bc_learning_rate=2e-3)
+    raw, venv = make_train_env(a)
+    model = MaskablePPO("MultiInputPolicy", venv, n_steps=8, batch_size=32, seed=0,
+                        policy_kwargs=policy_kwargs(settings=settings_for(raw)), device="cpu")
+    data = teacher_rollouts(a, 128)
+    ob = {k: torch.as_tensor(v[:32]) for k, v in data[0].items()}
+    act = torch.as_tensor(data[1][:32])
+    with torch.no_grad():
+        values, log_prob, choice = _policy_outputs(model.policy, ob, act, data[2][:32])
+        v2, lp2, _ = model.policy.evaluate_actions(ob, act, action_masks=data[2][:32])
+        dist = model.policy.get_distribution(ob, action_masks=data[2][:32])
+    torch.testing.assert_close(values, v2)
+    torch.testing.assert_close(log_prob, lp2)
+    assert torch.equal(choice, dist.distribution.probs.argmax(-1))
+
+    rates, threads = [], []
+    step = model.policy.optimizer.step
+
+    def spy(*args, **kw):
+        rates.append(model.policy.optimizer.param_groups[0]["lr"])
+        threads.append(torch.get_num_threads())
+        return step(*args, **kw)
+
+    model.policy.optimizer.step = spy
+    before = torch.get_num_threads()
+    stats = _fit_to_teacher(model, a, data, 2, np.random.default_rng(0), None, "fit")
+    assert len(rates) == 2 * 4 and rates[0] == pytest.approx(2e-3)
+    assert all(np.diff(rates) < 0) and rates[-1] < 0.1 * 2e-3
+    assert set(threads) == {2} and torch.get_num_threads() == before
+    assert model.policy.optimizer.param_groups[0]["lr"] == pytest.approx(2e-3)
+    assert 0.0 <= stats["bc/agreement"] <= 1.0 and np.isfinite(stats["bc/policy_loss"])
+    for bad, match in ((dict(bc_schedule="linear"), "bc_schedule='linear'"),
+                       (dict(bc_threads=-1), "bc_threads=-1")):
+        with pytest.raises(ValueError, match=match):
+            check_args(_args(tmp_path / "bad", **bad))

@@ -33,6 +33,7 @@ import argparse
 import json
 import math
 import os
+import shlex
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -135,6 +136,13 @@ class Args:
     """Passes over the greedy data in the behaviour cloning stage."""
     bc_learning_rate: float = 1e-3
     """Adam learning rate of the behaviour cloning stage."""
+    bc_schedule: str = "constant"
+    """Learning rate over each fit of the behaviour cloning stage (the first fit, and each
+    DAgger round's): 'constant', or 'cosine' (from --bc-learning-rate down to 0 over the
+    fit's minibatches, so the last passes settle instead of jittering)."""
+    bc_threads: int = 0
+    """Threads of torch while fitting the clone (the teacher does not play then); 0: the
+    same as --threads. 2 on a 2-core machine fits about twice as fast."""
     bc_workers: int = 1
     """Processes that play the teacher for --bc-steps, each a contiguous share of the
     num_envs streams (every stream is the same whatever is played beside it, so the data
@@ -164,6 +172,8 @@ class Args:
     """Write TensorBoard logs to OUT/tb."""
 
 
+BC_SCHEDULES = ("constant", "cosine")
+"""Learning-rate schedules of ``--bc-schedule``."""
 BC_TEACHERS = ("greedy", "greedy-discounted", "planner", "sweep", "expanding-square", "sector")
 """Teachers of ``--bc-policy``: never the oracle, which knows the target's path."""
 
@@ -186,6 +196,11 @@ def check_args(a: Args) -> None:
         raise ValueError("eval_every and threads must be >= 0")
     if a.bc_steps < 0 or a.bc_epochs < 1:
         raise ValueError("bc_steps must be >= 0 and bc_epochs >= 1")
+    if a.bc_schedule not in BC_SCHEDULES:
+        raise ValueError(f"bc_schedule={a.bc_schedule!r} is not one of {list(BC_SCHEDULES)}")
+    if a.bc_threads < 0:
+        raise ValueError(f"bc_threads={a.bc_threads!r}: expected an integer >= 0 (0: as "
+                         "threads)")
     if not 1 <= a.bc_workers <= a.num_envs:
         raise ValueError(f"bc_workers={a.bc_workers!r}: expected an integer in [1, num_envs="
                          f"{a.num_envs}] (each worker plays at least one stream)")
@@ -566,7 +581,9 @@ def behaviour_clone(model, a: Args, log=None) -> dict[str, Any]:
 
 def _fit_to_teacher(model, a: Args, data, epochs: int, rng, log, what: str) -> dict[str, float]:
     """``epochs`` passes of the cross-entropy + value fit over ``data`` (obs, actions, masks,
-    returns) in shuffled minibatches; the last epoch's mean losses and agreement."""
+    returns) in shuffled minibatches, the learning rate following ``a.bc_schedule``, torch
+    on ``a.bc_threads`` threads; the last epoch's mean losses and agreement (of each
+    minibatch before its update)."""
     import torch
 
     obs, actions, masks, returns = data
@@ -574,38 +591,68 @@ def _fit_to_teacher(model, a: Args, data, epochs: int, rng, log, what: str) -> d
     policy = model.policy
     maskable = a.algo == "maskable"
     stats: dict[str, float] = {}
+    per_epoch = -(-n // a.batch_size)
+    total = epochs * per_epoch
+    threads = torch.get_num_threads()
+    if a.bc_threads:
+        torch.set_num_threads(a.bc_threads)
     policy.set_training_mode(True)
-    for epoch in range(epochs):
-        order = rng.permutation(n)
-        tot = {"bc/policy_loss": 0.0, "bc/value_loss": 0.0, "bc/agreement": 0.0}
-        for start in range(0, n, a.batch_size):
-            idx = order[start : start + a.batch_size]
-            ob = {k: torch.as_tensor(v[idx]) for k, v in obs.items()}
-            act = torch.as_tensor(actions[idx])
-            kw = {"action_masks": masks[idx]} if maskable else {}
-            values, log_prob, _ = policy.evaluate_actions(ob, act, **kw)
-            pi_loss = -log_prob.mean()
-            v_loss = torch.nn.functional.mse_loss(values.flatten(),
-                                                  torch.as_tensor(returns[idx]))
-            loss = pi_loss + a.vf_coef * v_loss
-            policy.optimizer.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(policy.parameters(), a.max_grad_norm)
-            policy.optimizer.step()
-            with torch.no_grad():
-                dist = policy.get_distribution(ob, **kw) if maskable else \
-                    policy.get_distribution(ob)
-                agree = (dist.distribution.probs.argmax(-1) == act).float().mean()
-            w = len(idx) / n
-            tot["bc/policy_loss"] += w * float(pi_loss.detach())
-            tot["bc/value_loss"] += w * float(v_loss.detach())
-            tot["bc/agreement"] += w * float(agree)
-        stats = tot
-        if log is not None:
-            log(f"{what} epoch {epoch + 1}/{epochs}: "
-                + ", ".join(f"{k[3:]} {v:.4f}" for k, v in tot.items()))
-    policy.set_training_mode(False)
+    try:
+        for epoch in range(epochs):
+            order = rng.permutation(n)
+            tot = {"bc/policy_loss": 0.0, "bc/value_loss": 0.0, "bc/agreement": 0.0}
+            for b, start in enumerate(range(0, n, a.batch_size)):
+                if a.bc_schedule == "cosine":
+                    done = (epoch * per_epoch + b) / total
+                    for g in policy.optimizer.param_groups:
+                        g["lr"] = a.bc_learning_rate * 0.5 * (1.0 + math.cos(math.pi * done))
+                idx = order[start : start + a.batch_size]
+                ob = {k: torch.as_tensor(v[idx]) for k, v in obs.items()}
+                act = torch.as_tensor(actions[idx])
+                values, log_prob, choice = _policy_outputs(
+                    policy, ob, act, masks[idx] if maskable else None)
+                pi_loss = -log_prob.mean()
+                v_loss = torch.nn.functional.mse_loss(values.flatten(),
+                                                      torch.as_tensor(returns[idx]))
+                loss = pi_loss + a.vf_coef * v_loss
+                policy.optimizer.zero_grad()
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(policy.parameters(), a.max_grad_norm)
+                policy.optimizer.step()
+                w = len(idx) / n
+                tot["bc/policy_loss"] += w * float(pi_loss.detach())
+                tot["bc/value_loss"] += w * float(v_loss.detach())
+                tot["bc/agreement"] += w * float((choice == act).float().mean())
+            stats = tot
+            if log is not None:
+                log(f"{what} epoch {epoch + 1}/{epochs}: "
+                    + ", ".join(f"{k[3:]} {v:.4f}" for k, v in tot.items()))
+    finally:
+        policy.set_training_mode(False)
+        for g in policy.optimizer.param_groups:
+            g["lr"] = a.bc_learning_rate
+        torch.set_num_threads(threads)
     return stats
+
+
+def _policy_outputs(policy, ob, act, masks):
+    """One forward pass of an SB3 (Maskable)ActorCriticPolicy: the values, the log-likelihood
+    of ``act`` and the most likely action (what ``evaluate_actions`` and a second
+    ``get_distribution`` pass would give; ``masks`` None for plain PPO)."""
+    import torch
+
+    features = policy.extract_features(ob)
+    if policy.share_features_extractor:
+        latent_pi, latent_vf = policy.mlp_extractor(features)
+    else:
+        latent_pi = policy.mlp_extractor.forward_actor(features[0])
+        latent_vf = policy.mlp_extractor.forward_critic(features[1])
+    dist = policy._get_action_dist_from_latent(latent_pi)
+    if masks is not None:
+        dist.apply_masking(masks)
+    with torch.no_grad():
+        choice = dist.distribution.logits.argmax(-1)
+    return policy.value_net(latent_vf), dist.log_prob(act), choice
 
 
 def init_from(model, path: str) -> list[str]:
@@ -659,7 +706,12 @@ def save_atomic(model, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def model_card(a: Args, model, wall_s: float, validation: dict | None) -> dict[str, Any]:
+def model_card(a: Args, model, wall_s: float, validation: dict | None,
+               bc: dict | None = None, total_s: float | None = None) -> dict[str, Any]:
+    """The JSON card of an exported policy. ``training.wall_time_s`` is the PPO stage
+    (``wall_s``); ``training.total_wall_time_s`` the whole run in this process (``total_s``:
+    the teacher's play, unless read from --bc-data, the clone's fit and PPO), ``training.bc``
+    the warm start's figures."""
     venv = model.get_env()
     return {
         "env": {
@@ -671,11 +723,13 @@ def model_card(a: Args, model, wall_s: float, validation: dict | None) -> dict[s
         },
         "observation_space": {k: list(s.shape) for k, s in venv.observation_space.spaces.items()},
         "training": {
-            "command": "subsearch train " + " ".join(_argv_of(a)),
+            "command": shlex.join(["subsearch", "train", *_argv_of(a)]),
             "args": asdict(a),
             "algo": a.algo,
             "num_timesteps": int(model.num_timesteps),
             "wall_time_s": round(wall_s, 1),
+            **({"total_wall_time_s": round(total_s, 1)} if total_s is not None else {}),
+            **({"bc": bc} if bc is not None else {}),
             "seed": a.seed,
             "sb3_version": _version("stable_baselines3"),
             "torch_version": _version("torch"),
@@ -839,6 +893,7 @@ def train(a: Args, extra_callbacks: list | None = None) -> TrainResult:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     ckpt = out / "checkpoint.zip"
+    t_run = time.perf_counter()
     use_threads(a.threads)
 
     # seeding: torch, numpy, random here; the env streams from train_seeds (not SB3's seed)
@@ -894,7 +949,8 @@ def train(a: Args, extra_callbacks: list | None = None) -> TrainResult:
         # the warm start alone, in the safe format: a later run can start PPO from it
         # (--init-policy OUT/warm-start.pt) without playing the teacher again; never a
         # shipped policy
-        card = model_card(a, model, bc_stats["bc/wall_s"], None)
+        card = model_card(a, model, bc_stats["bc/wall_s"], None, bc_stats,
+                          time.perf_counter() - t_run)
         card["training"]["stage"] = "warm start only (before PPO)"
         export_sb3(model, out / "warm-start.pt", card)
     venv.seed(train_seeds(a.seed, model.num_timesteps))
@@ -926,10 +982,11 @@ def train(a: Args, extra_callbacks: list | None = None) -> TrainResult:
     rate = progress.rate() if remaining and hasattr(progress, "t0") else math.nan
     best_res = json.loads((out / "best.json").read_text()) if (out / "best.json").is_file() \
         else None
-    export_sb3(model, out / "final.pt", model_card(a, model, wall, None))
+    total = time.perf_counter() - t_run
+    export_sb3(model, out / "final.pt", model_card(a, model, wall, None, bc_stats, total))
     src = algo_cls.load(out / "best.zip", device="cpu") if (out / "best.zip").is_file() \
         else model
-    card = model_card(a, model, wall, best_res)
+    card = model_card(a, model, wall, best_res, bc_stats, total)
     card["training"]["exported"] = "best.zip" if src is not model else "last model"
     policy = export_sb3(src, out / "policy.pt", card)
     print(f"{model.num_timesteps:,} agent steps; {rate:,.0f} env-steps/s; wrote {ckpt}, "
