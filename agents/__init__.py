@@ -32,9 +32,10 @@ particle cloud from the env's core, so it is built with ``env=`` (and ``index=``
 
 ``ppo`` imports torch when it is built, not when ``agents`` is imported.
 
-Policies loaded from a file are named ``PREFIX:PATH`` (:data:`LOADERS`): ``rllib:PATH``
-restores an RLlib checkpoint of ``subsearch train --backend rllib`` and acts greedily
-(:mod:`agents.rllib_policy`; needs the ``[rllib]`` extra).
+Policies loaded from a file are named ``PREFIX:PATH`` (:data:`LOADERS`): ``ppo:PATH``
+is ``ppo`` with ``path=PATH`` (so one evaluation can compare several checkpoints on the same
+episodes); ``rllib:PATH`` restores an RLlib checkpoint of ``subsearch train --backend
+rllib`` and acts greedily (:mod:`agents.rllib_policy`; needs the ``[rllib]`` extra).
 """
 
 from __future__ import annotations
@@ -69,6 +70,7 @@ POLICIES: dict[str, Any] = {
 """Policy classes (or factories) by name; each is built as ``cls(spec, **kwargs)``."""
 
 LOADERS: dict[str, str] = {
+    "ppo": "agents.ppo:PPOPolicy",
     "rllib": "agents.rllib_policy:RLlibPolicy",
 }
 """Policies loaded from a file, by prefix: ``"PREFIX:PATH"`` builds ``cls(spec, PATH,

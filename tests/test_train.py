@@ -117,6 +117,15 @@ def test_team_training_and_evaluation(tmp_path):
     ev = evaluate("benchmark", ["greedy", "ppo"], episodes=3, sonars=2,
                   overrides={"horizon_steps": 12}, policy_kwargs={"ppo": {"path": res.policy}})
     assert ev.summary["ppo"]["episodes"] == 3
+    # ppo:PATH names a checkpoint inline: several in one run, on the same episodes
+    named = f"ppo:{res.policy}"
+    ev2 = evaluate("benchmark", ["greedy", named], episodes=3, sonars=2,
+                   overrides={"horizon_steps": 12})
+    def same(summary):  # (NaN-safe; the label is the name)
+        return json.dumps({k: v for k, v in summary.items() if k != "label"}, sort_keys=True)
+
+    assert same(ev2.summary[named]) == same(ev.summary["ppo"])
+    assert ev2.summary[named]["label"] == named
 
 
 def test_seed_ranges_are_disjoint():

@@ -193,10 +193,12 @@ def play(
     ``seeds``; returns its :class:`EpisodeRecords`. ``overrides``: scenario fields and env
     options (e.g. ``equipment``); ``on_episode`` is called once per finished episode."""
     env_kw = _make_env_kwargs(action_mode, travel_cost, overrides)
-    if policy == "ppo":  # the observation options it was trained with (change no episode)
+    if policy == "ppo" or policy.startswith("ppo:"):
+        # the observation options it was trained with (they change no episode)
         from agents.ppo import observation_options
 
-        env_kw.update(observation_options((policy_kwargs or {}).get("path"), sonars))
+        path = policy[4:] if policy.startswith("ppo:") else (policy_kwargs or {}).get("path")
+        env_kw.update(observation_options(path, sonars))
     if sonars == 1:
         return _play_vector(policy, seeds, scenario, env_kw, policy_kwargs or {}, batch,
                             on_episode)
@@ -562,7 +564,7 @@ def evaluate(
     for name in names:
         if not is_policy_name(name):
             raise ValueError(f"policy={name!r} is not one of {sorted(POLICIES)} nor "
-                             "rllib:PATH")
+                             "ppo:PATH or rllib:PATH")
     if REFERENCE not in names:
         names.insert(0, REFERENCE)
     policy_kwargs = policy_kwargs or {}
@@ -628,6 +630,7 @@ examples:
   subsearch evaluate --sonars 3 --episodes 100 --json results/three-sonars.json
   subsearch evaluate --scenario paper-drift --set horizon_steps=16 --discount 0.9
   subsearch evaluate --policies greedy,rllib:runs/rllib/checkpoint --episodes 200
+  subsearch evaluate --policies greedy,ppo:runs/a/policy.pt,ppo:runs/b/policy.pt
 """
 
 
@@ -640,8 +643,9 @@ def _policy_list(text: str) -> list[str]:
     for n in names:
         if not is_policy_name(n):
             raise argparse.ArgumentTypeError(
-                f"unknown policy {n!r}; choose from {', '.join(POLICIES)}, or rllib:PATH "
-                "(an RLlib checkpoint of `subsearch train --backend rllib`)"
+                f"unknown policy {n!r}; choose from {', '.join(POLICIES)}, ppo:PATH (a "
+                "policy.pt of `subsearch train`) or rllib:PATH (an RLlib checkpoint of "
+                "`subsearch train --backend rllib`)"
             )
     return names
 
