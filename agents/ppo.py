@@ -54,7 +54,7 @@ PRETRAINED: dict[int, str] = {1: "ppo-benchmark.pt", 4: "ppo-benchmark-k4.pt"}
 """Shipped weights by number of sonars, in ``agents/pretrained/`` (each with its card)."""
 
 
-OBSERVATION_OPTIONS = ("forecast_steps", "agent_index")
+OBSERVATION_OPTIONS = ("forecast_steps", "agent_index", "last_moves")
 """Env options that only add observation keys (they change no episode): a policy trained with
 one needs it in the env it plays in (:func:`observation_options`)."""
 

@@ -51,15 +51,19 @@ def check_flag(name: str, value: object) -> bool:
 
 
 def agent_observation_space(core: SearchCore, target_channels: bool = False,
-                            agent_index: bool = False) -> spaces.Dict:
+                            agent_index: bool = False, last_moves: bool = False) -> spaces.Dict:
     """One agent's observation space: the shared spaces with K positions, plus the optional
-    (T, nx*ny) ``target_belief`` and (K,) ``agent``."""
+    (T, nx*ny) ``target_belief``, (K,) ``agent`` and (K, 2) ``last_move``."""
     space = observation_space(core, n_positions=core.n_sonars)
     extra = {}
     if target_channels:
         extra["target_belief"] = spaces.Box(0.0, 1.0, (core.n_targets, core.n_cells), np.float32)
     if agent_index:
         extra["agent"] = spaces.Box(0.0, 1.0, (core.n_sonars,), np.float32)
+    if last_moves:
+        reach = np.array([core.nx - 1, core.ny - 1], dtype=np.float32)
+        extra["last_move"] = spaces.Box(np.tile(-reach, (core.n_sonars, 1)),
+                                        np.tile(reach, (core.n_sonars, 1)), dtype=np.float32)
     return spaces.Dict({**space.spaces, **extra}) if extra else space
 
 
@@ -72,15 +76,19 @@ class TeamObserver:
     (B, K, 1): as :func:`~subsearch_env.spaces.elapsed_fraction`; with ``target_channels``,
     ``target_belief`` (B, K, T, C): each target's belief, zero once it is found; with
     ``agent_index``, ``agent`` (B, K, K): one-hot of the agent's own index (what lets one
-    shared policy give sonars that start in one cell different roles).
+    shared policy give sonars that start in one cell different roles); with ``last_moves``,
+    ``last_move`` (B, K, K, 2): each sonar's displacement in the last step, in cells (x
+    east, y north; 0 at an episode's start), rows in ``position``'s order (what a memoryless
+    policy otherwise has to infer: where each sonar, itself included, is heading).
     Fresh arrays every call; each agent's rows are its own memory.
     """
 
     def __init__(self, core: SearchCore, target_channels: bool = False,
-                 agent_index: bool = False) -> None:
+                 agent_index: bool = False, last_moves: bool = False) -> None:
         self.core = core
         self.target_channels = target_channels
         self.agent_index = agent_index
+        self.last_moves = last_moves
         self.order = position_order(core.n_sonars)
         iy, ix = np.divmod(np.arange(core.n_cells), core.nx)
         self._cell_xy = np.stack([(ix + 0.5) / core.nx, (iy + 0.5) / core.ny], axis=1).astype(
@@ -112,7 +120,20 @@ class TeamObserver:
             obs["target_belief"] = per
         if self.agent_index:
             obs["agent"] = np.broadcast_to(np.eye(K, dtype=np.float32), (B, K, K)).copy()
+        if self.last_moves:
+            obs["last_move"] = self._last_move()
         return obs
+
+    def _last_move(self) -> np.ndarray:
+        """(B, K, K, 2) float32: the cell displacement of each sonar over the last step, from
+        the track the step kernel records (row ``steps`` the current cell)."""
+        c = self.core
+        rows = np.clip(c.steps - 1, 0, c.track.shape[1] - 1)
+        prev = c.track[np.arange(c.n_envs), rows]  # (B, K)
+        py, px = np.divmod(prev, c.nx)
+        cy, cx = np.divmod(c.sonar_cell, c.nx)
+        move = np.stack([cx - px, cy - py], axis=-1).astype(np.float32)  # (B, K, 2)
+        return move[:, self.order]
 
 
 def build_team_core(
@@ -201,11 +222,14 @@ class MultiSonarEnv(ParallelEnv):
     | `forecast`      | (nx*ny,)   | 0   | 1   | belief k steps ahead, no detection (optional)  |
     | `target_belief` | (T, nx*ny) | 0   | 1   | each target's belief, 0 once found (optional)  |
     | `agent`         | (K,)       | 0   | 1   | one-hot of the agent's own index (optional)    |
+    | `last_move`     | (K, 2)     | 1-nx| nx-1| each sonar's last step in cells, own first     |
 
     ``position`` row 0 is the agent's own sonar, rows 1..K-1 the others in index order.
     ``target_belief`` is present only with ``target_channels=True``, ``agent`` only with
     ``agent_index=True`` (all sonars start in one cell, so without it one shared
-    deterministic policy moves them as one).
+    deterministic policy moves them as one), ``last_move`` only with ``last_moves=True``
+    (x, y displacement of each sonar over the last step, in cells, 0 at the start; in
+    ``move`` mode each is -1, 0 or 1; y is bounded by ny - 1).
     ``belief`` is indexed by N_g = ix + nx * iy; ``reshape(ny, nx)`` gives rows from the
     south. Each target has its own Monte Carlo trajectory and its own filtered belief. With
     the Poisson belief the targets share the prior and the looks, so their beliefs coincide;
@@ -258,6 +282,7 @@ class MultiSonarEnv(ParallelEnv):
     | `travel_cost`     | `True`        | charge transit time in `cell` mode                    |
     | `target_channels` | `False`       | add the per-target `target_belief` observation        |
     | `agent_index`     | `False`       | add the one-hot `agent` observation                   |
+    | `last_moves`      | `False`       | add the `last_move` observation (every sonar's step)  |
     | `max_cycles`      | `None`        | truncate after this many steps (None: the horizon)    |
     | `render_mode`     | `None`        | `"rgb_array"` or `"human"`                            |
     | `threads`         | `None`        | most threads of the kernels (`SUBSEARCH_THREADS`)     |
@@ -286,6 +311,7 @@ class MultiSonarEnv(ParallelEnv):
         equipment: str | list[str] | tuple[str, ...] | None = None,
         target_channels: bool = False,
         agent_index: bool = False,
+        last_moves: bool = False,
         max_cycles: int | None = None,
         render_mode: str | None = None,
         **kwargs: Any,
@@ -293,6 +319,7 @@ class MultiSonarEnv(ParallelEnv):
         check_render_mode(render_mode, self.metadata["render_modes"])
         self.target_channels = check_flag("target_channels", target_channels)
         self.agent_index = check_flag("agent_index", agent_index)
+        self.last_moves = check_flag("last_moves", last_moves)
         self.max_cycles = check_max_cycles(max_cycles)
         self.core = build_team_core(1, n_sonars, n_targets, scenario, equipment, kwargs)
         self.scenario = self.core.scenario
@@ -301,10 +328,12 @@ class MultiSonarEnv(ParallelEnv):
         self.render_mode = render_mode
         self.possible_agents = agent_names(K)
         self.agents: list[str] = []
-        self._observe = TeamObserver(self.core, self.target_channels, self.agent_index)
+        self._observe = TeamObserver(self.core, self.target_channels, self.agent_index,
+                                     self.last_moves)
         self._move = self.core.action_mode == "move"
         self.observation_spaces = {
-            a: agent_observation_space(self.core, self.target_channels, self.agent_index)
+            a: agent_observation_space(self.core, self.target_channels, self.agent_index,
+                                       self.last_moves)
             for a in self.possible_agents
         }
         self.action_spaces = {a: action_space(self.core) for a in self.possible_agents}

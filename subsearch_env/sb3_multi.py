@@ -56,8 +56,9 @@ class ParameterSharingVecEnv(VecEnv):
         n_teams: number of multi-sonar environments stepped as one batch.
         n_sonars: K, sonars per team.
         n_targets: T, targets per team.
-        scenario, equipment, target_channels, agent_index, max_cycles, **kwargs: as
-            :class:`~subsearch_env.multi.MultiSonarEnv` (core options, scenario overrides).
+        scenario, equipment, target_channels, agent_index, last_moves, max_cycles,
+            **kwargs: as :class:`~subsearch_env.multi.MultiSonarEnv` (core options, scenario
+            overrides).
         render_mode: ``None`` or ``"rgb_array"`` (``get_images``: slot i shows its team).
     """
 
@@ -73,6 +74,7 @@ class ParameterSharingVecEnv(VecEnv):
         equipment: str | list[str] | tuple[str, ...] | None = None,
         target_channels: bool = False,
         agent_index: bool = False,
+        last_moves: bool = False,
         max_cycles: int | None = None,
         render_mode: str | None = None,
         **kwargs: Any,
@@ -80,17 +82,18 @@ class ParameterSharingVecEnv(VecEnv):
         check_render_mode(render_mode, self.metadata["render_modes"])
         target_channels = check_flag("target_channels", target_channels)
         agent_index = check_flag("agent_index", agent_index)
+        last_moves = check_flag("last_moves", last_moves)
         self.max_cycles = check_max_cycles(max_cycles)
         self.core = build_team_core(n_teams, n_sonars, n_targets, scenario, equipment, kwargs)
         c = self.core
         self.n_teams, self.n_sonars = c.n_envs, c.n_sonars
         self.render_mode = render_mode
-        self._observe = TeamObserver(c, target_channels, agent_index)
+        self._observe = TeamObserver(c, target_channels, agent_index, last_moves)
         self._actions: np.ndarray | None = None
         self._seeded = False
         super().__init__(
             c.n_envs * c.n_sonars,
-            agent_observation_space(c, target_channels, agent_index),
+            agent_observation_space(c, target_channels, agent_index, last_moves),
             action_space(c),
         )
 

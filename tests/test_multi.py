@@ -458,17 +458,54 @@ def test_agent_index_adds_a_one_hot_and_changes_no_episode():
         parallel_env(agent_index=1)
 
 
+def test_last_moves_shows_every_sonars_step_and_changes_no_episode():
+    """``last_moves=True``: each agent sees every sonar's displacement over the last step,
+    in cells and in ``position``'s row order (0 at the start), which is what its positions
+    before and after the step give; every other key and every step are as without it; the
+    PettingZoo API test passes with it."""
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        parallel_api_test(parallel_env(n_sonars=3, last_moves=True), num_cycles=100)
+    check_no_api_warnings(record)
+    with_ = parallel_env(n_sonars=3, last_moves=True, agent_index=True)
+    without = parallel_env(n_sonars=3, agent_index=True)
+    a = play(with_, np.random.default_rng(2), seed=5)
+    b = play(without, np.random.default_rng(2), seed=5)
+    assert len(a) == len(b) > 2
+    grid = np.array([with_.core.nx, with_.core.ny])
+    moved = 0
+    for t, ((oa, *_), (ob, *_)) in enumerate(zip(a, b, strict=True)):
+        for agent in with_.possible_agents:
+            got = oa[agent]["last_move"]
+            assert with_.observation_space(agent).contains(oa[agent])
+            assert set(oa[agent]) - set(ob[agent]) == {"last_move"}
+            for key in ob[agent]:
+                np.testing.assert_array_equal(oa[agent][key], ob[agent][key])
+            if t == 0:
+                np.testing.assert_array_equal(got, np.zeros((3, 2), np.float32))
+            else:
+                step = (oa[agent]["position"] - a[t - 1][0][agent]["position"]) * grid
+                np.testing.assert_allclose(got, step, atol=1e-4)
+                assert set(np.unique(got)) <= {-1.0, 0.0, 1.0}
+                moved += int(np.abs(got).sum() > 0)
+    assert moved > 0
+    with pytest.raises(ValueError, match="last_moves"):
+        parallel_env(last_moves="yes")
+
+
 def test_parameter_sharing_vecenv_matches_the_parallel_env():
     pytest.importorskip("stable_baselines3")
     from subsearch_env.sb3_multi import ParameterSharingVecEnv
 
     K, teams, seed = 2, 3, 100
-    venv = ParameterSharingVecEnv(n_teams=teams, n_sonars=K, n_targets=2, agent_index=True)
+    venv = ParameterSharingVecEnv(n_teams=teams, n_sonars=K, n_targets=2, agent_index=True,
+                                  last_moves=True)
     assert venv.num_envs == teams * K
     venv.seed(seed)
     obs = venv.reset()
     assert "agent" in obs
-    refs = [parallel_env(n_sonars=K, n_targets=2, agent_index=True) for _ in range(teams)]
+    refs = [parallel_env(n_sonars=K, n_targets=2, agent_index=True, last_moves=True)
+            for _ in range(teams)]
     ref_obs = [r.reset(seed=seed + b * K)[0] for b, r in enumerate(refs)]
     rng = np.random.default_rng(0)
     ended = 0
