@@ -138,6 +138,14 @@ class DriftState:
     def __len__(self) -> int:
         return self.position.shape[0]
 
+    @classmethod
+    def empty(cls, n: int) -> DriftState:
+        """A state of n particles whose arrays are allocated, not set (to be written)."""
+        return cls(position=np.empty((n, 3)), velocity=np.empty((n, 3)),
+                   perturbation=np.empty((n, 2)), current=np.empty((n, 2)), mass=np.empty(n),
+                   volume=np.empty(n), added_mass_coefficient=np.empty(n),
+                   drag_area=np.empty(n), resting=np.empty(n, dtype=bool), time_s=np.empty(n))
+
     @property
     def n(self) -> int:
         """Number of particles."""
@@ -405,8 +413,9 @@ class DriftModel:
         rows: (E, 14) :func:`vehicle_rows` of concrete episodes of this model's ocean (not
         checked here); uniforms: (E, 2n) doubles in [0, 1): per episode, the n perturbation
         speeds' then the n headings' (a speed uniform in [a, b] is ``a + (b - a) u``, a
-        heading ``2 pi u``: numpy's ``uniform`` to the bit). Each episode's perturbation is
-        computed on its own rows, so no value depends on the batch around it.
+        heading ``2 pi u``: numpy's ``uniform`` to the bit), or (1, 2n): the same for every
+        episode (computed once). Each episode's perturbation is computed on its own rows,
+        so no value depends on the batch around it.
         ``out``: a state of E n particles (e.g. :meth:`DriftState.rows` of a larger one) to
         write instead of allocating one; it is returned.
         """
@@ -422,14 +431,11 @@ class DriftModel:
         if derived.any():
             mass = mass.copy()
             mass[derived] = (1.0 + rows[derived, 13]) * self.density(z0[derived]) * rows[derived, 8]
+        if np.shape(uniforms) not in ((E, 2 * n), (1, 2 * n)):
+            raise ValueError(f"uniforms: expected shape ({E}, {2 * n}) or (1, {2 * n}), got "
+                             f"{np.shape(uniforms)}")
         if out is None:
-            N = E * n
-            out = DriftState(
-                position=np.empty((N, 3)), velocity=np.empty((N, 3)),
-                perturbation=np.empty((N, 2)), current=np.empty((N, 2)), mass=np.empty(N),
-                volume=np.empty(N), added_mass_coefficient=np.empty(N), drag_area=np.empty(N),
-                resting=np.empty(N, dtype=bool), time_s=np.empty(N),
-            )
+            out = DriftState.empty(E * n)
         elif len(out) != E * n:
             raise ValueError(f"out: expected {E * n} particles, got {len(out)}")
         a, b = self.scenario.perturbation_speed_ms  # every episode's (same ocean)
@@ -678,22 +684,27 @@ def _fill_particles(  # pragma: no cover
 ):
     """n particles per episode row (DriftModel.states_from_rows): its start (on the seabed,
     motionless, if at or below ``bottom``), velocity, current, vehicle and mass, and the
-    perturbation speed a + (b - a) u and heading 2 pi u' of its uniforms."""
+    perturbation speed a + (b - a) u and heading 2 pi u' of its uniforms (one row of them
+    shared by every episode: the first episode's perturbations copied)."""
+    shared = uniforms.shape[0] == 1
     for e in range(rows.shape[0]):
         r = rows[e]
         rest = r[2] <= -bottom[e]
         z = -bottom[e] if rest else r[2]
         for k in range(n):
             i = e * n + k
-            speed = a + (b - a) * uniforms[e, k]
-            heading = uniforms[e, n + k] * _TWO_PI
+            if shared and e > 0:
+                pert[i, 0], pert[i, 1] = pert[k, 0], pert[k, 1]
+            else:
+                speed = a + (b - a) * uniforms[e, k]
+                heading = uniforms[e, n + k] * _TWO_PI
+                pert[i, 0] = speed * np.cos(heading)
+                pert[i, 1] = speed * np.sin(heading)
             pos[i, 0], pos[i, 1], pos[i, 2] = r[0], r[1], z
             if rest:
                 vel[i, 0], vel[i, 1], vel[i, 2] = 0.0, 0.0, 0.0
             else:
                 vel[i, 0], vel[i, 1], vel[i, 2] = r[3], r[4], r[5]
-            pert[i, 0] = speed * np.cos(heading)
-            pert[i, 1] = speed * np.sin(heading)
             cur[i, 0], cur[i, 1] = r[6], r[7]
             m[i] = mass[e]
             vol[i] = r[8]

@@ -29,14 +29,15 @@ import math
 from functools import lru_cache
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .belief import lattice_uniforms
 
 #: Particles of the ensemble of one episode.
 ENSEMBLE_SIZE = 128
 
-__all__ = ["ENSEMBLE_SIZE", "ensemble_rings", "ensemble_uniforms", "euclidean_rings"]
+__all__ = ["ENSEMBLE_SIZE", "ensemble_rings", "ensemble_rings_threads", "ensemble_uniforms",
+           "euclidean_rings"]
 
 
 def ensemble_uniforms(n_episodes: int) -> np.ndarray:
@@ -66,57 +67,69 @@ def euclidean_rings(nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 @njit(cache=True, nogil=True)
-def ensemble_rings(ens, shift, centres, cell_size, n_k):  # pragma: no cover
-    """The ring prior and the relax factors of E episodes from their ensembles.
+def ensemble_rings(xy, shift, centres, cell_size, rings, relax):  # pragma: no cover
+    """The ring prior and the relax factors of E episodes from their ensembles, in place.
 
-    ens: (n_times, E * M, 2 or 3) ensemble positions [m] (x, y first) at the
-    search-interval boundaries (episode e owns particles e M .. e M + M - 1), before the
-    episode's placement ``shift`` (E, 2) [m]; centres: (E, n_times, 2) int64 forecast cells
-    (ix, iy).
+    xy: (n_times, 2, E * M) ensemble positions [m] (x row, y row) at the search-interval
+    boundaries (episode e owns particles e M .. e M + M - 1), before the episode's
+    placement ``shift`` (E, 2) [m]; centres: (E, n_times, 2) int64 forecast cells (ix, iy).
 
-    Returns ``ring_pmf`` (E, n_times, n_k): the fraction of each ensemble in each Euclidean
+    Writes ``rings`` (E, n_times, n_k): the fraction of each ensemble in each Euclidean
     ring ``round(|cell - centre|)`` (particles in rings beyond n_k - 1 are left out: they
     are outside), and ``relax`` (E, n_times): ``exp(-(4 / pi) d)``, d the ensemble's mean
     displacement since the previous time in cells (1 at the first). The sums run over
     the particles in order (rings, displacements); the per-particle work is done first in
-    passes LLVM vectorises."""
-    n_times, total, _ = ens.shape
-    E = shift.shape[0]
-    M = total // E
-    rings = np.zeros((E, n_times, n_k))
-    relax = np.ones((E, n_times))
-    w = 1.0 / M
-    rate = 4.0 / math.pi / cell_size
-    ring = np.empty(M)
-    dx, dy, step = np.empty(M), np.empty(M), np.empty(M)
-    for e in range(E):
-        sx, sy = shift[e, 0], shift[e, 1]
-        lo = e * M
-        for t in range(n_times):
-            _ring_index(ens[t, lo:lo + M], sx, sy, centres[e, t, 0], centres[e, t, 1],
-                        cell_size, ring)
-            for m in range(M):
-                if ring[m] < n_k:
-                    rings[e, t, int(ring[m])] += w
-            if t > 0:
-                for m in range(M):
-                    dx[m] = ens[t, lo + m, 0] - ens[t - 1, lo + m, 0]
-                    dy[m] = ens[t, lo + m, 1] - ens[t - 1, lo + m, 1]
-                hypot_into(dx, dy, step)
-                moved = 0.0
-                for m in range(M):
-                    moved += step[m]
-                relax[e, t] = math.exp(-rate * moved / M)
-    return rings, relax
+    passes LLVM vectorises, on contiguous rows."""
+    M = xy.shape[2] // shift.shape[0]
+    scratch = np.empty((4, M))
+    for e in range(shift.shape[0]):
+        _episode_rings(e, xy, shift, centres, cell_size, rings, relax, scratch)
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def ensemble_rings_threads(xy, shift, centres, cell_size, rings, relax):  # pragma: no cover
+    """:func:`ensemble_rings` with the episodes shared among the cores (each episode's
+    sums run as in the serial kernel, so the values are the same)."""
+    M = xy.shape[2] // shift.shape[0]
+    for e in prange(shift.shape[0]):
+        scratch = np.empty((4, M))
+        _episode_rings(e, xy, shift, centres, cell_size, rings, relax, scratch)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _ring_index(pos, sx, sy, cx, cy, cell_size, out):  # pragma: no cover
-    """out[m] <- ``rint(|cell of pos[m] + shift - centre|)`` (in cells), as a float."""
-    for m in range(pos.shape[0]):
-        ddx = np.floor((pos[m, 0] + sx) / cell_size) - cx
-        ddy = np.floor((pos[m, 1] + sy) / cell_size) - cy
-        out[m] = np.rint(math.sqrt(ddx * ddx + ddy * ddy))
+def _episode_rings(e, xy, shift, centres, cell_size, rings, relax, scratch):  # pragma: no cover
+    """Episode e of :func:`ensemble_rings`; scratch: (4, M) work rows."""
+    n_times = xy.shape[0]
+    n_k = rings.shape[2]
+    M = scratch.shape[1]
+    w = 1.0 / M
+    rate = 4.0 / math.pi / cell_size
+    ring, dx, dy, step = scratch[0], scratch[1], scratch[2], scratch[3]
+    sx, sy = shift[e, 0], shift[e, 1]
+    lo = e * M
+    for t in range(n_times):
+        rings[e, t, :] = 0.0
+        x, y = xy[t, 0, lo:lo + M], xy[t, 1, lo:lo + M]
+        cx, cy = centres[e, t, 0], centres[e, t, 1]
+        for m in range(M):  # rint(|cell of (x, y) + shift - centre|), in cells
+            ddx = np.floor((x[m] + sx) / cell_size) - cx
+            ddy = np.floor((y[m] + sy) / cell_size) - cy
+            ring[m] = np.rint(math.sqrt(ddx * ddx + ddy * ddy))
+        for m in range(M):
+            if ring[m] < n_k:
+                rings[e, t, int(ring[m])] += w
+        if t == 0:
+            relax[e, t] = 1.0
+            continue
+        px, py = xy[t - 1, 0, lo:lo + M], xy[t - 1, 1, lo:lo + M]
+        for m in range(M):
+            dx[m] = x[m] - px[m]
+            dy[m] = y[m] - py[m]
+        hypot_into(dx, dy, step)
+        moved = 0.0
+        for m in range(M):
+            moved += step[m]
+        relax[e, t] = math.exp(-rate * moved / M)
 
 
 _HYPOT_LARGE, _HYPOT_TINY, _HYPOT_EPS = 2.0**511, 2.0**-511, 2.0**-54

@@ -32,7 +32,7 @@ from numpy.random import PCG64, Generator, SeedSequence
 from numpy.random.bit_generator import ISpawnableSeedSequence
 
 from .drift import DriftModel, DriftState, vehicle_rows
-from .ensemble import ENSEMBLE_SIZE, ensemble_rings, ensemble_uniforms
+from .ensemble import ENSEMBLE_SIZE, ensemble_rings, ensemble_rings_threads, ensemble_uniforms
 from .grid import Grid
 from .pcg64 import pcg64_doubles
 from .scenario import EPISODE_DRAWS, Scenario
@@ -380,20 +380,16 @@ class EpisodeBank:
                     words[i, k] = seq.generate_state(4, np.uint64)
         return words
 
-    def _trace(self, parts: list, forecast: DriftState | None, xy: np.ndarray,
-               ens: np.ndarray | None, noise_rng: np.random.Generator) -> None:
-        """Drift the particles of some episodes through the sample times, writing ``xy``
-        (E, per, n_times, 2) and ``ens`` (n_times, E M, 3) in place.
+    def _trace(self, state: DriftState, n_main: int, forecast: DriftState | None,
+               xy: np.ndarray, ens: np.ndarray | None, noise_rng: np.random.Generator) -> None:
+        """Drift the particles of some episodes through the sample times, in place, writing
+        ``xy`` (E, per, n_times, 2) and ``ens`` (n_times, 2, E M: the x row, the y row).
 
-        ``parts``: the targets (and, when ``forecast`` is None, the forecast particles) of
-        the episodes, episode-major, then their ensembles (or None), drifted as one state
-        (so that a noisy drift draws its noise as one call would); ``forecast``: the
-        forecast particles drifted apart without noise, or None. A lone part is drifted in
-        place."""
-        parts = [p for p in parts if p is not None]
-        state = DriftState.concatenate(parts) if len(parts) > 1 else parts[0]
+        ``state``: first the ``n_main`` targets (and, when ``forecast`` is None, the
+        forecast particles) of the episodes, episode-major, then their ensembles, drifted
+        as one state (so that a noisy drift draws its noise as one call would);
+        ``forecast``: the forecast particles drifted apart without noise, or None."""
         E, per = xy.shape[0], xy.shape[1]
-        n_main = len(parts[0])
 
         def sample(k: int) -> None:
             pos = state.position
@@ -403,7 +399,8 @@ class EpisodeBank:
                 xy[:, : per - 1, k] = pos[:n_main, :2].reshape(E, per - 1, 2)
                 xy[:, per - 1, k] = forecast.position[:, :2]
             if ens is not None:
-                ens[k] = pos[n_main:]
+                ens[k, 0] = pos[n_main:, 0]
+                ens[k, 1] = pos[n_main:, 1]
 
         sample(0)
         run = self.drift._run  # what advance() does after its argument checks
@@ -433,9 +430,23 @@ class EpisodeBank:
         u = pcg64_doubles(np.ascontiguousarray(words[:, EPISODE]), n_draws)
         values = s.episode_values(u[:, :n_sample])
         vehicles = vehicle_rows(s, values)
-        main = self.drift.states_from_rows(vehicles, per, u[:, n_sample : n_sample + 2 * per])
-        main.perturbation[per - 1 :: per] = 0.0
-        ensemble = self.drift.states_from_rows(vehicles, M, ensemble_uniforms(E)) if M else None
+        pert_u = u[:, n_sample : n_sample + 2 * per]
+        ens_u = ensemble_uniforms(1)  # the same lattice for every episode
+
+        def initial_state(lo: int, hi: int, out: DriftState | None = None) -> DriftState:
+            """Episodes lo .. hi - 1 at loss of contact: their targets and forecast
+            particles (no perturbation), episode-major, then their ensembles."""
+            n = hi - lo
+            if out is None:
+                out = DriftState.empty(n * (per + M))
+            self.drift.states_from_rows(vehicles[lo:hi], per, pert_u[lo:hi],
+                                        out=out.rows(0, n * per))
+            out.perturbation[per - 1 : n * per : per] = 0.0
+            if M:
+                self.drift.states_from_rows(vehicles[lo:hi], M, ens_u,
+                                            out=out.rows(n * per, n * (per + M)))
+            return out
+
         draws = u[:, n_sample + 2 * per :].reshape(E, H, T, K)
         n_times = len(self.times_s)
         xy = np.empty((E, per, n_times, 2))
@@ -445,9 +456,13 @@ class EpisodeBank:
         rings = np.empty((E, n_times - 1, n_k)) if M else None
         relax = np.empty((E, n_times - 1)) if M else None
 
+        # (the serial kernel for one thread or a handful of episodes; the values are the same)
+        threaded = self.drift.threads != 1 and min(E, TRACE_CHUNK) >= 8
+        rings_kernel = ensemble_rings_threads if threaded else ensemble_rings
+
         def finish(lo: int, hi: int, ens: np.ndarray | None) -> None:
             """Episodes lo .. hi - 1: placement, forecast cells and, from their ensemble
-            ``ens`` (n_times, (hi - lo) M, 3), the calibrated ring prior at the
+            ``ens`` (n_times, 2, (hi - lo) M), the calibrated ring prior at the
             search-interval boundaries (t0 ...)."""
             if s.grid_placement == "forecast":
                 shift[lo:hi] = self._place(xy[lo:hi], vehicles[lo:hi], values.position[lo:hi],
@@ -455,27 +470,31 @@ class EpisodeBank:
             cells[lo:hi] = np.stack(
                 self.grid.nearest_cell(xy[lo:hi, T, :, 0], xy[lo:hi, T, :, 1]), axis=-1)
             if M:
-                rings[lo:hi], relax[lo:hi] = ensemble_rings(
-                    ens[1:], shift[lo:hi], np.ascontiguousarray(cells[lo:hi, 1:]),
-                    s.cell_size_m, n_k)
+                rings_kernel(ens[1:], shift[lo:hi], np.ascontiguousarray(cells[lo:hi, 1:]),
+                             s.cell_size_m, rings[lo:hi], relax[lo:hi])
+
+        # One time-major history buffer, reused by every chunk (fresh pages cost).
+        history = np.empty(n_times * 2 * min(E, TRACE_CHUNK) * M) if M else None
 
         def ensemble_buffer(n: int) -> np.ndarray | None:
-            return np.empty((n_times, n * M, 3)) if M else None  # time-major
+            return history[: n_times * 2 * n * M].reshape(n_times, 2, n * M) if M else None
 
         if self._stochastic:  # (one episode) the targets drift with noise, the forecast not
             noise_rng = _LazyStreams(requests[0][1], requests[0][2], words[0]).get(EPISODE)
             noise_rng.bit_generator.advance(n_draws)  # past the doubles drawn above
-            targets = np.arange(per) != per - 1
+            state = initial_state(0, E)
+            targets = np.arange(len(state)) % per != per - 1
+            targets[E * per :] = True  # (the ensemble drifts with the targets)
             ens = ensemble_buffer(E)
-            self._trace([main.take(targets), ensemble], main.take(~targets), xy, ens, noise_rng)
+            self._trace(state.take(targets), E * T, state.take(~targets), xy, ens, noise_rng)
             finish(0, E, ens)
         else:  # chunks of episodes small enough for their particles to stay in the cache
+            chunk = DriftState.empty(min(E, TRACE_CHUNK) * (per + M))  # reused
             for lo in range(0, E, TRACE_CHUNK):
                 hi = min(lo + TRACE_CHUNK, E)
+                state = initial_state(lo, hi, chunk.rows(0, (hi - lo) * (per + M)))
                 ens = ensemble_buffer(hi - lo)
-                self._trace([main.rows(lo * per, hi * per),
-                             ensemble.rows(lo * M, hi * M) if M else None], None, xy[lo:hi],
-                            ens, self._no_noise)
+                self._trace(state, (hi - lo) * per, None, xy[lo:hi], ens, self._no_noise)
                 finish(lo, hi, ens)
         # Each episode's arrays are contiguous views of its row of the batch.
         return _Batch(s, values, self.times_s, xy, cells, draws, vehicles, T, requests, words,

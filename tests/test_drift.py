@@ -462,6 +462,20 @@ def test_states_from_rows_writes_into_a_block():
         model.states_from_rows(rows, 5, u, out=big.rows(0, 10))
 
 
+def test_states_from_rows_shares_one_row_of_uniforms():
+    """One row of uniforms for every episode: the same states as that row repeated."""
+    s = load_scenario("benchmark")
+    model = DriftModel(s)
+    rows = vehicle_rows(s, s.episode_values(np.random.default_rng(0).random((4, 9))))
+    u = np.random.default_rng(1).random((1, 12))
+    shared, repeated = model.states_from_rows(rows, 6, u), model.states_from_rows(
+        rows, 6, np.repeat(u, 4, axis=0))
+    for name, value in shared._fields().items():
+        np.testing.assert_array_equal(value, getattr(repeated, name))
+    with pytest.raises(ValueError, match=r"uniforms: expected shape \(4, 12\) or \(1, 12\)"):
+        model.states_from_rows(rows, 6, u[:, :10])
+
+
 def test_serial_and_parallel_kernels_agree():
     """A one-thread model and a large call of a default model (all threads): the same
     numbers."""
