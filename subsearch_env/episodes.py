@@ -24,6 +24,7 @@ needs one (the belief stream, and the drift noise of a stochastic episode).
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from collections import deque
 
 import numpy as np
@@ -154,6 +155,40 @@ class _SpawnedSeed(ISpawnableSeedSequence):
 
     def spawn(self, n_children):
         return self._full().spawn(n_children)
+
+
+class _Requests:
+    """The episodes of one batch, in batch order, as runs of consecutive episodes of one
+    stream: ``(stream, entropy, first j, count)`` (a few per batch, rather than a tuple
+    per episode that Python's garbage collector would walk)."""
+
+    __slots__ = ("runs", "_offsets")
+
+    def __init__(self, runs: list[tuple[int, int, int, int]]) -> None:
+        self.runs = runs
+        self._offsets = [0]
+        for run in runs:
+            self._offsets.append(self._offsets[-1] + run[3])
+
+    @classmethod
+    def of(cls, episodes: list[tuple[int, int, int]]) -> _Requests:
+        """From ``(stream, entropy, j)`` per episode (consecutive ones merged into runs)."""
+        runs: list[tuple[int, int, int, int]] = []
+        for s, e, j in episodes:
+            if runs and runs[-1][:2] == (s, e) and runs[-1][2] + runs[-1][3] == j:
+                runs[-1] = (s, e, runs[-1][2], runs[-1][3] + 1)
+            else:
+                runs.append((s, e, j, 1))
+        return cls(runs)
+
+    def __len__(self) -> int:
+        return self._offsets[-1]
+
+    def __getitem__(self, i: int) -> tuple[int, int, int]:
+        """``(stream, entropy, j)`` of the batch's episode i."""
+        r = bisect_right(self._offsets, i) - 1
+        s, e, first, _ = self.runs[r]
+        return s, e, first + i - self._offsets[r]
 
 
 class _Batch:
@@ -326,13 +361,12 @@ class EpisodeBank:
                 for s in range(len(self._pools))
                 if s == stream or self._left[s] < max(1, self._batch[s] // 4)
             ]
-        requests = []
+        runs = []
         for s, size in plan:
-            first = self._next[s]
-            requests += [(s, self._entropy[s], j) for j in range(first, first + size)]
+            runs.append((s, self._entropy[s], self._next[s], size))
             self._next[s] += size
             self._batch[s] = min(2 * self._batch[s], self.max_batch)
-        batch = self._simulate(requests)
+        batch = self._simulate(_Requests(runs))
         i = 0
         for s, size in plan:
             self._pools[s].append([batch, i, i + size])
@@ -358,26 +392,30 @@ class EpisodeBank:
         np.clip(start[:, 1], 0.0, height, out=sonar_start[:, 1])
         return shift
 
-    def _seed_words(self, requests: list[tuple[int, int, int]]) -> np.ndarray:
+    def _seed_words(self, requests: _Requests) -> np.ndarray:
         """The PCG64 seed words (E, 2, 4) of the requested episodes' EPISODE and BELIEF
         streams, ``SeedSequence(entropy, spawn_key=(j, k))``, computed for the whole batch
         at once (:func:`_spawned_words`)."""
-        rows = []
-        for s, entropy, j in requests:
+        prefixes, js = [], []
+        for s, entropy, first, count in requests.runs:
             cached = self._prefix.get(s)
             if cached is None or cached[0] != entropy:
                 cached = self._prefix[s] = (entropy, *_run_entropy(entropy))
-            rows.append((*cached[1:], j if j < 1 << 32 else 0))
-        table = np.repeat(np.array(rows, dtype=np.uint64), 2, axis=0)  # rows (j, k)
+            prefixes.append(cached[1:])
+            js.append(np.arange(first, first + count, dtype=np.uint64))
+        sizes = [run[3] for run in requests.runs]
+        table = np.repeat(np.array(prefixes, dtype=np.uint64), np.array(sizes) * 2, axis=0)
+        j = np.repeat(np.concatenate(js), 2)  # rows (j, k)
+        wide = j >= np.uint64(1 << 32)
         keys = np.empty((len(table), 2), dtype=np.uint64)
-        keys[:, 0] = table[:, 5]
-        keys[:, 1] = np.tile(np.array([EPISODE, BELIEF], dtype=np.uint64), len(rows))
-        words = _spawned_words(np.ascontiguousarray(table[:, :5]), keys).reshape(-1, 2, 4)
-        for i, (_, entropy, j) in enumerate(requests):
-            if j >= 1 << 32:  # a two-word spawn key: numpy's own path
-                for k in (EPISODE, BELIEF):
-                    seq = SeedSequence(entropy, spawn_key=(j, k))
-                    words[i, k] = seq.generate_state(4, np.uint64)
+        keys[:, 0] = np.where(wide, np.uint64(0), j)
+        keys[:, 1] = np.tile(np.array([EPISODE, BELIEF], dtype=np.uint64), len(requests))
+        words = _spawned_words(table, keys).reshape(-1, 2, 4)
+        for i in np.flatnonzero(wide[::2]).tolist():  # a two-word spawn key: numpy's path
+            _, entropy, ji = requests[i]
+            for k in (EPISODE, BELIEF):
+                words[i, k] = SeedSequence(entropy, spawn_key=(ji, k)).generate_state(
+                    4, np.uint64)
         return words
 
     def _trace(self, state: DriftState, n_main: int, forecast: DriftState | None,
@@ -415,8 +453,8 @@ class EpisodeBank:
                     ens[k + 1 :] = ens[k]
                 break
 
-    def _simulate(self, requests: list[tuple[int, int, int]]) -> _Batch:
-        """The episodes ``(stream, entropy, j)`` of ``requests``, simulated together."""
+    def _simulate(self, requests: _Requests) -> _Batch:
+        """The episodes of ``requests``, simulated together."""
         E, T, K = len(requests), self.n_targets, self.n_sonars
         H, s = self.scenario.horizon_steps, self.scenario
         per = T + 1  # the targets and, last, the forecast particle (no perturbation)
@@ -480,7 +518,8 @@ class EpisodeBank:
             return history[: n_times * 2 * n * M].reshape(n_times, 2, n * M) if M else None
 
         if self._stochastic:  # (one episode) the targets drift with noise, the forecast not
-            noise_rng = _LazyStreams(requests[0][1], requests[0][2], words[0]).get(EPISODE)
+            _, entropy, j = requests[0]
+            noise_rng = _LazyStreams(entropy, j, words[0]).get(EPISODE)
             noise_rng.bit_generator.advance(n_draws)  # past the doubles drawn above
             state = initial_state(0, E)
             targets = np.arange(len(state)) % per != per - 1

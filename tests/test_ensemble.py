@@ -91,5 +91,5 @@ def test_threaded_rings_equal_the_serial_ones_to_the_bit():
     out = [(np.empty((33, 6, 63)), np.empty((33, 6))) for _ in range(2)]
     ensemble_rings(xy, shift, centres, 300.0, *out[0])
     ensemble_rings_threads(xy, shift, centres, 300.0, *out[1])
-    for a, b in zip(out[0], out[1]):
+    for a, b in zip(out[0], out[1], strict=True):
         assert np.array_equal(a, b)

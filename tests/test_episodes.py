@@ -22,6 +22,7 @@ from subsearch_env.episodes import (
     Episode,
     EpisodeBank,
     _LazyStreams,
+    _Requests,
     _run_entropy,
     _spawned_words,
 )
@@ -134,7 +135,7 @@ def _bank(preset: str = "benchmark", n_targets: int = 1, n_sonars: int = 1, n_st
 
 
 def _simulate(bank: EpisodeBank, requests) -> list[Episode]:
-    batch = bank._simulate(requests)
+    batch = bank._simulate(_Requests.of(requests))
     return [Episode(batch, i) for i in range(len(requests))]
 
 
@@ -160,25 +161,34 @@ def test_batched_seed_words_equal_numpy_seedsequence(k):
     np.testing.assert_array_equal(words, np.array(ref))
 
 
+def test_requests_are_runs_of_episodes():
+    episodes = [(0, 5, 3), (0, 5, 4), (0, 5, 5), (1, 5, 0), (0, 5, 6), (0, 6, 7), (0, 6, 8)]
+    requests = _Requests.of(episodes)
+    assert requests.runs == [(0, 5, 3, 3), (1, 5, 0, 1), (0, 5, 6, 1), (0, 6, 7, 2)]
+    assert len(requests) == len(episodes)
+    assert [requests[i] for i in range(len(episodes))] == episodes
+
+
 def test_bank_generators_are_the_spawned_children():
     """The episode and belief generators are those of SeedSequence(e, (j,)).spawn(2)."""
     bank = _bank()
     requests = [(0, e, j) for e in ENTROPIES for j in (0, 5, 2**32 + 1)]
-    streams = [_LazyStreams(e, j, w) for (_, e, j), w in zip(requests, bank._seed_words(requests),
-                                                              strict=True)]
+    words = bank._seed_words(_Requests.of(requests))
+    streams = [_LazyStreams(e, j, w) for (_, e, j), w in zip(requests, words, strict=True)]
     for (_, e, j), st in zip(requests, streams, strict=True):
         ref_ep, ref_belief = _ref_generators(e, j)
         np.testing.assert_array_equal(st.get(EPISODE).random(8), ref_ep.random(8))
         np.testing.assert_array_equal(st.get(BELIEF).random(8), ref_belief.random(8))
     # the batched seed behaves as numpy's for anything else a caller may ask of it
-    gen = _LazyStreams(9, 4, bank._seed_words([(0, 9, 4)])[0]).get(EPISODE)
+    gen = _LazyStreams(9, 4, bank._seed_words(_Requests.of([(0, 9, 4)]))[0]).get(EPISODE)
     ref = _ref_generators(9, 4)[0]
     np.testing.assert_array_equal(gen.bit_generator.seed_seq.generate_state(5),
                                   ref.bit_generator.seed_seq.generate_state(5))
     np.testing.assert_array_equal(gen.spawn(2)[1].random(3), ref.spawn(2)[1].random(3))
     np.testing.assert_array_equal(pickle.loads(pickle.dumps(gen)).random(3), ref.random(3))
     with pytest.raises(ValueError):
-        bank._seed_words([(0, -1, 0)])  # numpy's rule: entropy is a non-negative integer
+        # numpy's rule: entropy is a non-negative integer
+        bank._seed_words(_Requests.of([(0, -1, 0)]))
 
 
 # ---------------------------------------------------------------------------------------
