@@ -309,7 +309,8 @@ def test_dagger_rolls_in_the_clone_and_labels_with_the_teacher_from_there(tmp_pa
     assert row == len(actions) > 0 and np.isfinite(returns).all()
     # in a training run: the rounds add their samples after the cloning stage
     res = train(_args(tmp_path / "dagger-run", bc_steps=64, bc_epochs=1, dagger_rounds=1,
-                      dagger_episodes=4, dagger_epochs=1, total_timesteps=256))
+                      dagger_episodes=4, dagger_epochs=1, total_timesteps=256,
+                      dagger_learning_rate=5e-4))
     stats = json.loads((res.out / "bc.json").read_text())
     assert stats["bc/samples"] == 64 and stats["bc/dagger_samples"] > 0
     with pytest.raises(ValueError, match="dagger_rounds=1 needs bc_steps"):
@@ -402,13 +403,20 @@ def test_clone_fit_one_pass_cosine_schedule_and_threads(tmp_path):
 
     model.policy.optimizer.step = spy
     before = torch.get_num_threads()
-    stats = _fit_to_teacher(model, a, data, 2, np.random.default_rng(0), None, "fit")
+    stats = _fit_to_teacher(model, a, data, 2, 2e-3, np.random.default_rng(0), None, "fit")
     assert len(rates) == 2 * 4 and rates[0] == pytest.approx(2e-3)
     assert all(np.diff(rates) < 0) and rates[-1] < 0.1 * 2e-3
     assert set(threads) == {2} and torch.get_num_threads() == before
     assert model.policy.optimizer.param_groups[0]["lr"] == pytest.approx(2e-3)
     assert 0.0 <= stats["bc/agreement"] <= 1.0 and np.isfinite(stats["bc/policy_loss"])
+    rates.clear()  # a DAgger refit's own rate, where its schedule starts and ends
+    _fit_to_teacher(model, a, data, 1, 5e-4, np.random.default_rng(0), None, "refit")
+    assert rates[0] == pytest.approx(5e-4) and rates[-1] < rates[0]
+    assert model.policy.optimizer.param_groups[0]["lr"] == pytest.approx(5e-4)
     for bad, match in ((dict(bc_schedule="linear"), "bc_schedule='linear'"),
-                       (dict(bc_threads=-1), "bc_threads=-1")):
+                       (dict(bc_threads=-1), "bc_threads=-1"),
+                       (dict(bc_learning_rate=0.0), "bc_learning_rate=0.0"),
+                       (dict(dagger_learning_rate=-1e-4), "dagger_learning_rate=-0.0001"),
+                       (dict(dagger_learning_rate=float("nan")), "dagger_learning_rate=nan")):
         with pytest.raises(ValueError, match=match):
             check_args(_args(tmp_path / "bad", **bad))

@@ -162,6 +162,10 @@ class Args:
     """Episodes (teams when K > 1) of each DAgger round, played a.num_envs at a time."""
     dagger_epochs: int = 10
     """Passes over the whole data after each DAgger round."""
+    dagger_learning_rate: float = 0.0
+    """Adam learning rate of each DAgger round's fit (where --bc-schedule starts); 0: the
+    same as --bc-learning-rate. A lower one refits the clone without first undoing part
+    of the fit before it."""
     threads: int = 1
     """Threads of torch and of the env's numba kernels (0: their defaults). 1 is fastest
     here: a batch of 64 envs is too small for threads to pay off, and two thread pools
@@ -196,6 +200,12 @@ def check_args(a: Args) -> None:
         raise ValueError("eval_every and threads must be >= 0")
     if a.bc_steps < 0 or a.bc_epochs < 1:
         raise ValueError("bc_steps must be >= 0 and bc_epochs >= 1")
+    if not (math.isfinite(a.bc_learning_rate) and a.bc_learning_rate > 0):
+        raise ValueError(f"bc_learning_rate={a.bc_learning_rate!r}: expected a finite number "
+                         "> 0")
+    if not (math.isfinite(a.dagger_learning_rate) and a.dagger_learning_rate >= 0):
+        raise ValueError(f"dagger_learning_rate={a.dagger_learning_rate!r}: expected a finite "
+                         "number >= 0 (0: as bc_learning_rate)")
     if a.bc_schedule not in BC_SCHEDULES:
         raise ValueError(f"bc_schedule={a.bc_schedule!r} is not one of {list(BC_SCHEDULES)}")
     if a.bc_threads < 0:
@@ -552,10 +562,9 @@ def behaviour_clone(model, a: Args, log=None) -> dict[str, Any]:
     from agents.ppo import _sb3_network
 
     data = teacher_data(a)
-    for g in model.policy.optimizer.param_groups:
-        g["lr"] = a.bc_learning_rate
     rng = np.random.default_rng(a.seed)
-    stats = _fit_to_teacher(model, a, data, a.bc_epochs, rng, log, "behaviour cloning")
+    stats = _fit_to_teacher(model, a, data, a.bc_epochs, a.bc_learning_rate, rng, log,
+                            "behaviour cloning")
     stats["bc/samples"] = float(len(data[1]))
     history = []
     for r in range(a.dagger_rounds):
@@ -570,7 +579,8 @@ def behaviour_clone(model, a: Args, log=None) -> dict[str, Any]:
                 "the clone's states")
         data = ({k: np.concatenate([v, new[0][k]]) for k, v in data[0].items()},
                 *(np.concatenate([x, y]) for x, y in zip(data[1:], new[1:], strict=True)))
-        stats = {**_fit_to_teacher(model, a, data, a.dagger_epochs, rng, log,
+        stats = {**_fit_to_teacher(model, a, data, a.dagger_epochs,
+                                   a.dagger_learning_rate or a.bc_learning_rate, rng, log,
                                    f"DAgger round {r + 1}"),
                  "bc/samples": stats["bc/samples"],
                  "bc/dagger_samples": float(len(data[1])) - stats["bc/samples"]}
@@ -579,9 +589,11 @@ def behaviour_clone(model, a: Args, log=None) -> dict[str, Any]:
     return stats
 
 
-def _fit_to_teacher(model, a: Args, data, epochs: int, rng, log, what: str) -> dict[str, float]:
+def _fit_to_teacher(model, a: Args, data, epochs: int, lr: float, rng, log,
+                    what: str) -> dict[str, float]:
     """``epochs`` passes of the cross-entropy + value fit over ``data`` (obs, actions, masks,
-    returns) in shuffled minibatches, the learning rate following ``a.bc_schedule``, torch
+    returns) in shuffled minibatches, the learning rate ``lr`` following ``a.bc_schedule``
+    (and left at ``lr``), torch
     on ``a.bc_threads`` threads; the last epoch's mean losses and agreement (of each
     minibatch before its update)."""
     import torch
@@ -596,6 +608,8 @@ def _fit_to_teacher(model, a: Args, data, epochs: int, rng, log, what: str) -> d
     threads = torch.get_num_threads()
     if a.bc_threads:
         torch.set_num_threads(a.bc_threads)
+    for g in policy.optimizer.param_groups:
+        g["lr"] = lr
     policy.set_training_mode(True)
     try:
         for epoch in range(epochs):
@@ -605,7 +619,7 @@ def _fit_to_teacher(model, a: Args, data, epochs: int, rng, log, what: str) -> d
                 if a.bc_schedule == "cosine":
                     done = (epoch * per_epoch + b) / total
                     for g in policy.optimizer.param_groups:
-                        g["lr"] = a.bc_learning_rate * 0.5 * (1.0 + math.cos(math.pi * done))
+                        g["lr"] = lr * 0.5 * (1.0 + math.cos(math.pi * done))
                 idx = order[start : start + a.batch_size]
                 ob = {k: torch.as_tensor(v[idx]) for k, v in obs.items()}
                 act = torch.as_tensor(actions[idx])
@@ -630,7 +644,7 @@ def _fit_to_teacher(model, a: Args, data, epochs: int, rng, log, what: str) -> d
     finally:
         policy.set_training_mode(False)
         for g in policy.optimizer.param_groups:
-            g["lr"] = a.bc_learning_rate
+            g["lr"] = lr
         torch.set_num_threads(threads)
     return stats
 
@@ -1015,7 +1029,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "total_timesteps": positive_int, "num_envs": positive_int, "n_steps": positive_int,
         "batch_size": positive_int, "n_epochs": positive_int, "sonars": positive_int,
         "checkpoint_every": positive_int, "eval_episodes": positive_int,
-        "learning_rate": positive_float,
+        "learning_rate": positive_float, "bc_learning_rate": positive_float,
     })
     from train.rllib_ppo import add_arguments as add_rllib_arguments
 
