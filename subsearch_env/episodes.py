@@ -512,7 +512,8 @@ class EpisodeBank:
                              s.cell_size_m, rings[lo:hi], relax[lo:hi])
 
         # One time-major history buffer, reused by every chunk (fresh pages cost).
-        history = np.empty(n_times * 2 * min(E, TRACE_CHUNK) * M) if M else None
+        most = E if self._stochastic else min(E, TRACE_CHUNK)  # episodes traced at once
+        history = np.empty(n_times * 2 * most * M) if M else None
 
         def ensemble_buffer(n: int) -> np.ndarray | None:
             return history[: n_times * 2 * n * M].reshape(n_times, 2, n * M) if M else None
