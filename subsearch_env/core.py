@@ -42,7 +42,7 @@ from .belief import (
     poisson_lambda,
     weighted_histogram,
 )
-from .drift import DriftModel
+from .drift import DriftModel, DriftState
 from .economics import normalised_costs
 from .ensemble import euclidean_rings
 from .episodes import Episode, EpisodeBank
@@ -183,6 +183,8 @@ class SearchCore:
             self.n_particles = P = s.n_particles
             self._noisy = s.diffusivity_m2s > 0 or s.perturbation_correlation_s > 0
             self.pf: ParticleBelief | None = None  # built at the first reset (needs a state)
+            # where the new clouds of non-adjacent environments are built (fresh pages cost)
+            self._clouds: DriftState | None = None
             self._unused_rng = np.random.default_rng(0)
             self._ppe = P * T  # particles per environment
             # The filter integrates at the target's own step (drift_dt_s): the same model.
@@ -314,8 +316,13 @@ class SearchCore:
         adjacent = E == 1 or bool((np.diff(envs) == 1).all())
         first = int(envs[0]) * n
         state = self.pf.state
-        cloud = self.drift.states_from_rows(
-            rows, n, uniforms, out=state.rows(first, first + E * n) if adjacent else None)
+        if adjacent:
+            out = state.rows(first, first + E * n)
+        else:
+            if self._clouds is None:
+                self._clouds = DriftState.empty(len(state))
+            out = self._clouds.rows(0, E * n)
+        cloud = self.drift.states_from_rows(rows, n, uniforms, out=out)
         if self._noisy:  # each environment's transient draws from its own stream
             for i, ep in enumerate(eps):
                 self.drift._run(cloud.rows(i * n, (i + 1) * n), self._transient_dts,

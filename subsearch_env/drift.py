@@ -140,11 +140,15 @@ class DriftState:
 
     @classmethod
     def empty(cls, n: int) -> DriftState:
-        """A state of n particles whose arrays are allocated, not set (to be written)."""
-        return cls(position=np.empty((n, 3)), velocity=np.empty((n, 3)),
-                   perturbation=np.empty((n, 2)), current=np.empty((n, 2)), mass=np.empty(n),
-                   volume=np.empty(n), added_mass_coefficient=np.empty(n),
-                   drag_area=np.empty(n), resting=np.empty(n, dtype=bool), time_s=np.empty(n))
+        """A state of n particles whose arrays are allocated, not set (to be written); made
+        without the constructor's coercing copies (the arrays already have the layout)."""
+        state = object.__new__(cls)
+        for name, width in _VEC_FIELDS.items():
+            setattr(state, name, np.empty((n, width)))
+        for name in _SCALAR_FIELDS:
+            setattr(state, name, np.empty(n))
+        state.resting = np.empty(n, dtype=bool)
+        return state
 
     @property
     def n(self) -> int:

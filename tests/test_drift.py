@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import subprocess
@@ -460,6 +461,16 @@ def test_states_from_rows_writes_into_a_block():
         np.testing.assert_array_equal(getattr(got, name), getattr(fresh, name))
     with pytest.raises(ValueError, match="out: expected 15"):
         model.states_from_rows(rows, 5, u, out=big.rows(0, 10))
+
+
+def test_empty_state_has_every_field_in_the_constructors_layout():
+    empty = DriftState.empty(7)
+    made = DriftState(**{k: np.zeros_like(v) for k, v in empty._fields().items()})
+    assert list(empty._fields()) == [f.name for f in dataclasses.fields(DriftState)]
+    for name, value in empty._fields().items():
+        ref = getattr(made, name)
+        assert value.shape == ref.shape and value.dtype == ref.dtype, name
+        assert value.flags.c_contiguous and value.flags.writeable, name
 
 
 def test_states_from_rows_shares_one_row_of_uniforms():
