@@ -1,6 +1,7 @@
 """subsearch train / the PPO policy / render: short CI-safe runs (a few thousand steps)."""
 
 import json
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -269,7 +270,8 @@ def test_team_policy_starts_from_a_single_sonar_policy(run, tmp_path):
                                    one.features_extractor.net(alone))
 
 
-def test_dagger_rolls_in_the_clone_and_labels_with_the_teacher_from_there(tmp_path):
+def test_dagger_rolls_in_the_clone_and_labels_with_the_teacher_from_there(tmp_path,
+                                                                         monkeypatch):
     """--dagger-rounds: the clone plays up to the switch step, the planner takes over from
     the state it left (it plans again from there) and its steps are the samples; replayed
     alone in the Gymnasium env, the same student and teacher give the same samples."""
@@ -307,12 +309,18 @@ def test_dagger_rolls_in_the_clone_and_labels_with_the_teacher_from_there(tmp_pa
             if term or trunc:
                 break
     assert row == len(actions) > 0 and np.isfinite(returns).all()
-    # in a training run: the rounds add their samples after the cloning stage
+    # in a training run: the rounds add their samples after the cloning stage (and without
+    # TensorBoard, SB3 makes no log folder in the temp dir)
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)
     res = train(_args(tmp_path / "dagger-run", bc_steps=64, bc_epochs=1, dagger_rounds=1,
                       dagger_episodes=4, dagger_epochs=1, total_timesteps=256,
                       dagger_learning_rate=5e-4))
     stats = json.loads((res.out / "bc.json").read_text())
     assert stats["bc/samples"] == 64 and stats["bc/dagger_samples"] > 0
+    assert not list(temp.glob("SB3-*"))
     with pytest.raises(ValueError, match="dagger_rounds=1 needs bc_steps"):
         train(_args(tmp_path / "dagger-bad", dagger_rounds=1))
 

@@ -899,6 +899,7 @@ def train(a: Args, extra_callbacks: list | None = None) -> TrainResult:
     """
     check_args(a)
     from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.utils import set_random_seed
 
     from agents.ppo import export_sb3
@@ -951,6 +952,8 @@ def train(a: Args, extra_callbacks: list | None = None) -> TrainResult:
             device="cpu",
             verbose=0,
         )
+    if not a.tensorboard:  # else SB3's learn() makes an empty log folder in the temp dir
+        model.set_logger(Logger(None, []))
     (out / "args.json").write_text(json.dumps(asdict(a), indent=2) + "\n")
     if a.init_policy and not a.resume:
         init_from(model, a.init_policy)
