@@ -7,6 +7,7 @@ import math
 import os
 
 import numpy as np
+import pytest
 from scipy import stats
 
 os.environ.setdefault("MPLBACKEND", "Agg")  # render_mode="human" must not open a window
@@ -14,6 +15,15 @@ os.environ.setdefault("MPLBACKEND", "Agg")  # render_mode="human" must not open 
 from subsearch_env.fastcall import FastCall  # noqa: E402
 
 FastCall.check = True  # every kernel call of the suite is typed against its first call
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _sb3_log_folder_in_pytest_tmp(tmp_path_factory):
+    """The tests that train an SB3 model of their own without a logger (as a user's code
+    would) get SB3's default log folder under pytest's temp dir, not the system's."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("SB3_LOGDIR", str(tmp_path_factory.mktemp("sb3-logs")))
+        yield
 
 #: Overrides of paper-neutral that make the target and the forecast stand still: no current,
 #: no perturbation, no initial velocity, neutral buoyancy at the start depth.
