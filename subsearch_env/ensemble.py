@@ -40,12 +40,13 @@ __all__ = ["ENSEMBLE_SIZE", "ensemble_rings", "ensemble_rings_threads", "ensembl
            "euclidean_rings"]
 
 
-def ensemble_uniforms(n_episodes: int) -> np.ndarray:
-    """(E, 2 M) the ensemble's perturbation uniforms (speeds, then headings) for every
-    episode: the lattice of :func:`~subsearch_env.belief.lattice_uniforms` with a fixed
-    shift, so that no episode stream is drawn from."""
+def ensemble_uniforms() -> np.ndarray:
+    """(1, 2 M) the ensemble's perturbation uniforms (speeds, then headings), one row shared
+    by every episode (``DriftModel.states_from_rows`` takes it so): the lattice of
+    :func:`~subsearch_env.belief.lattice_uniforms` with a fixed shift, so that no episode
+    stream is drawn from."""
     speeds, headings = lattice_uniforms(ENSEMBLE_SIZE, np.array([0.5, 0.5]))
-    return np.tile(np.concatenate([speeds, headings]), (n_episodes, 1))
+    return np.concatenate([speeds, headings])[None, :]
 
 
 @lru_cache(maxsize=16)

@@ -469,7 +469,7 @@ class EpisodeBank:
         values = s.episode_values(u[:, :n_sample])
         vehicles = vehicle_rows(s, values)
         pert_u = u[:, n_sample : n_sample + 2 * per]
-        ens_u = ensemble_uniforms(1)  # the same lattice for every episode
+        ens_u = ensemble_uniforms()  # one row: the same lattice for every episode
 
         def initial_state(lo: int, hi: int, out: DriftState | None = None) -> DriftState:
             """Episodes lo .. hi - 1 at loss of contact: their targets and forecast

@@ -592,10 +592,9 @@ def behaviour_clone(model, a: Args, log=None) -> dict[str, Any]:
 def _fit_to_teacher(model, a: Args, data, epochs: int, lr: float, rng, log,
                     what: str) -> dict[str, float]:
     """``epochs`` passes of the cross-entropy + value fit over ``data`` (obs, actions, masks,
-    returns) in shuffled minibatches, the learning rate ``lr`` following ``a.bc_schedule``
-    (and left at ``lr``), torch
-    on ``a.bc_threads`` threads; the last epoch's mean losses and agreement (of each
-    minibatch before its update)."""
+    returns) in shuffled minibatches, the learning rate starting at ``lr`` and following
+    ``a.bc_schedule`` (left at ``lr`` after), torch on ``a.bc_threads`` threads; the last
+    epoch's mean losses and agreement (of each minibatch before its update)."""
     import torch
 
     obs, actions, masks, returns = data
