@@ -428,3 +428,55 @@ def test_clone_fit_one_pass_cosine_schedule_and_threads(tmp_path):
                        (dict(dagger_learning_rate=float("nan")), "dagger_learning_rate=nan")):
         with pytest.raises(ValueError, match=match):
             check_args(_args(tmp_path / "bad", **bad))
+
+
+def test_clone_fit_under_the_grid_symmetries(tmp_path, monkeypatch):
+    """--bc-augment dihedral: every minibatch the fit sees is a batch of the teacher's
+    samples under one of the grid's symmetries (maps, positions, moves and masks alike),
+    and more than one symmetry is drawn; 'none' fits the samples as they are."""
+    from sb3_contrib import MaskablePPO
+
+    import train.ppo as ppo
+    from agents.sb3_features import policy_kwargs, settings_for
+    from train.augment import dihedral
+
+    a = _args(tmp_path / "fit", bc_augment="dihedral", batch_size=32)
+    raw, venv = ppo.make_train_env(a)
+    model = MaskablePPO("MultiInputPolicy", venv, n_steps=8, batch_size=32, seed=0,
+                        policy_kwargs=policy_kwargs(settings=settings_for(raw)), device="cpu")
+    data = ppo.teacher_rollouts(a, 128)
+    seen = []
+    outputs = ppo._policy_outputs
+
+    def spy(policy, ob, act, masks):
+        seen.append(({k: v.numpy().copy() for k, v in ob.items()}, act.numpy().copy(),
+                     np.asarray(masks).copy()))
+        return outputs(policy, ob, act, masks)
+
+    monkeypatch.setattr(ppo, "_policy_outputs", spy)
+    ppo._fit_to_teacher(model, a, data, 2, 1e-3, np.random.default_rng(0), None, "fit")
+    rows = {(r.tobytes(), int(x), m.tobytes()) for r, x, m in
+            zip(data[0]["belief"], data[1], data[2], strict=True)}
+    syms = dihedral(data[0]["belief"].shape[-1])
+    used = set()
+    for ob, act, mask in seen:
+        for i, g in enumerate(syms):
+            inv = next(h for h in syms if np.array_equal(h.cell[g.cell], np.arange(len(g.cell))))
+            back_ob, back_act, back_mask = inv.observations(ob), inv.actions(act), inv.masks(mask)
+            if all((r.tobytes(), int(x), m.tobytes()) in rows for r, x, m in
+                   zip(back_ob["belief"], back_act, back_mask, strict=True)):
+                used.add(i)
+                break
+        else:
+            raise AssertionError("a minibatch that is no symmetry of the teacher's samples")
+    assert len(seen) == 8 and len(used) > 1
+    seen.clear()
+    a.bc_augment = "none"
+    ppo._fit_to_teacher(model, a, data, 1, 1e-3, np.random.default_rng(0), None, "fit")
+    assert all((r.tobytes(), int(x), m.tobytes()) in rows for ob, act, mask in seen
+               for r, x, m in zip(ob["belief"], act, mask, strict=True))
+    with pytest.raises(ValueError, match="bc_augment='flip'"):
+        ppo.check_args(_args(tmp_path / "bad", bc_augment="flip"))
+    with pytest.raises(ValueError, match="relabels the 9 moves"):
+        ppo.augmentations(a.__class__(**{**a.__dict__, "bc_augment": "dihedral"}),
+                          data[0], np.ones((4, 16), dtype=bool))

@@ -140,6 +140,11 @@ class Args:
     """Learning rate over each fit of the behaviour cloning stage (the first fit, and each
     DAgger round's): 'constant', or 'cosine' (from --bc-learning-rate down to 0 over the
     fit's minibatches, so the last passes settle instead of jittering)."""
+    bc_augment: str = "none"
+    """Symmetries of the clone's fit, one of train.ppo.BC_AUGMENTS: 'none', or 'dihedral'
+    (each minibatch flipped, transposed or rotated by one of the square grid's eight
+    symmetries, drawn at random: maps, positions, last moves, the teacher's moves and their
+    masks; train.augment). Needs a square grid and move actions."""
     bc_threads: int = 0
     """Threads of torch while fitting the clone (the teacher does not play then); 0: the
     same as --threads. 2 on a 2-core machine fits about twice as fast."""
@@ -177,6 +182,7 @@ class Args:
 
 
 BC_SCHEDULES = ("constant", "cosine")
+BC_AUGMENTS = ("none", "dihedral")
 """Learning-rate schedules of ``--bc-schedule``."""
 BC_TEACHERS = ("greedy", "greedy-discounted", "planner", "sweep", "expanding-square", "sector")
 """Teachers of ``--bc-policy``: never the oracle, which knows the target's path."""
@@ -208,6 +214,8 @@ def check_args(a: Args) -> None:
                          "number >= 0 (0: as bc_learning_rate)")
     if a.bc_schedule not in BC_SCHEDULES:
         raise ValueError(f"bc_schedule={a.bc_schedule!r} is not one of {list(BC_SCHEDULES)}")
+    if a.bc_augment not in BC_AUGMENTS:
+        raise ValueError(f"bc_augment={a.bc_augment!r} is not one of {list(BC_AUGMENTS)}")
     if a.bc_threads < 0:
         raise ValueError(f"bc_threads={a.bc_threads!r}: expected an integer >= 0 (0: as "
                          "threads)")
@@ -589,16 +597,35 @@ def behaviour_clone(model, a: Args, log=None) -> dict[str, Any]:
     return stats
 
 
+def augmentations(a: Args, obs: dict[str, np.ndarray], masks: np.ndarray) -> list:
+    """The symmetries the clone's fit draws from (``a.bc_augment``): [] for 'none'; the
+    eight of the square grid for 'dihedral' (ValueError if the grid is not square or the
+    actions are not the 9 moves)."""
+    if a.bc_augment == "none":
+        return []
+    from subsearch_env.grid import MOVES
+
+    from .augment import dihedral
+
+    if masks.shape[-1] != len(MOVES):
+        raise ValueError(f"bc_augment={a.bc_augment!r} relabels the {len(MOVES)} moves; "
+                         f"these samples have {masks.shape[-1]} actions (action_mode='cell'?)")
+    return dihedral(obs["belief"].shape[-1])
+
+
 def _fit_to_teacher(model, a: Args, data, epochs: int, lr: float, rng, log,
                     what: str) -> dict[str, float]:
     """``epochs`` passes of the cross-entropy + value fit over ``data`` (obs, actions, masks,
     returns) in shuffled minibatches, the learning rate starting at ``lr`` and following
-    ``a.bc_schedule`` (left at ``lr`` after), torch on ``a.bc_threads`` threads; the last
-    epoch's mean losses and agreement (of each minibatch before its update)."""
+    ``a.bc_schedule`` (left at ``lr`` after), each minibatch under a random symmetry of
+    the grid with ``a.bc_augment`` (:mod:`train.augment`), torch on ``a.bc_threads``
+    threads; the last epoch's mean losses and agreement (of each minibatch before its
+    update)."""
     import torch
 
     obs, actions, masks, returns = data
     n = len(actions)
+    symmetries = augmentations(a, obs, masks)
     policy = model.policy
     maskable = a.algo == "maskable"
     stats: dict[str, float] = {}
@@ -620,10 +647,14 @@ def _fit_to_teacher(model, a: Args, data, epochs: int, lr: float, rng, log,
                     for g in policy.optimizer.param_groups:
                         g["lr"] = lr * 0.5 * (1.0 + math.cos(math.pi * done))
                 idx = order[start : start + a.batch_size]
-                ob = {k: torch.as_tensor(v[idx]) for k, v in obs.items()}
-                act = torch.as_tensor(actions[idx])
+                ob, act, mask = {k: v[idx] for k, v in obs.items()}, actions[idx], masks[idx]
+                if symmetries:
+                    g = symmetries[int(rng.integers(len(symmetries)))]
+                    ob, act, mask = g.observations(ob), g.actions(act), g.masks(mask)
+                ob = {k: torch.as_tensor(v) for k, v in ob.items()}
+                act = torch.as_tensor(act)
                 values, log_prob, choice = _policy_outputs(
-                    policy, ob, act, masks[idx] if maskable else None)
+                    policy, ob, act, mask if maskable else None)
                 pi_loss = -log_prob.mean()
                 v_loss = torch.nn.functional.mse_loss(values.flatten(),
                                                       torch.as_tensor(returns[idx]))
