@@ -18,7 +18,10 @@ evaluation's (0) nor the selection's (1). The env gets the network's observation
 
 Each is printed with its paired difference to the planner [95% bootstrap CI]. What a
 hybrid gains over the network alone is what the network loses in the phase the planner
-took over.
+took over. With ``--variants``, two more planners: one that plans afresh at every step
+from the env's belief (a policy of the current state only, like the network), and one
+that plans on ``--copies`` copies of the cloud, each drifted with its own noise (weights
+divided among them: a forecast with less sampling noise).
 
 **Self-agreement** (``--self-agreement``). The planner plays the episodes. At every step
 after the first it also plans afresh from the state its own plan reached, with new drift
@@ -114,7 +117,39 @@ class SelfAgreementProbe(PlannerPolicy):
         return moves
 
 
+class ReplanningPlanner(PlannerPolicy):
+    """The planner, planning afresh at every step from the env's belief and playing only
+    the plan's first moves: a function of the current state."""
+
+    def plan(self, view) -> np.ndarray:
+        self._moves = None
+        return super().plan(view)
+
+
+class CopiesPlanner(PlannerPolicy):
+    """The planner on ``copies`` copies of the belief's cloud, each drifted on with its own
+    noise, the weights divided among them."""
+
+    def __init__(self, spec, env=None, index: int = 0, *, copies: int) -> None:
+        super().__init__(spec, env=env, index=index)
+        self.copies = int(copies)
+
+    def forecast_cells(self, steps: int) -> tuple[np.ndarray, np.ndarray]:
+        core, b, R = self.core, self.index, self.copies
+        N = core.n_particles
+        cloud = core.pf.state.take(np.tile(np.arange(b * N, (b + 1) * N), R))
+        rng = np.random.default_rng(self._seed)
+        cells = np.empty((steps, R * N), dtype=np.int64)
+        for i in range(steps):
+            core.drift.advance(cloud, core.scenario.step_s, rng)
+            lab = core.grid.label(cloud.position[:, 0], cloud.position[:, 1])
+            cells[i] = np.where(lab < 0, self.spec.n_cells, lab)
+        return cells, np.tile(core.pf._w[b], R) / R
+
+
 agents.POLICIES["_team_gap_switch"] = SwitchPolicy
+agents.POLICIES["_team_gap_replan"] = ReplanningPlanner
+agents.POLICIES["_team_gap_copies"] = CopiesPlanner
 agents.POLICIES["_team_gap_probe"] = SelfAgreementProbe
 
 
@@ -158,11 +193,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=2, help="as subsearch evaluate --seed")
     p.add_argument("--switch", type=int, default=6, help="the step the hybrids switch at")
     p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    p.add_argument("--variants", action="store_true",
+                   help="also the planner replanning every step and on --copies copies")
+    p.add_argument("--copies", type=int, default=4, help="cloud copies (default 4)")
     p.add_argument("--self-agreement", action="store_true",
                    help="the planner's agreement with itself, not the switch table")
     a = p.parse_args(argv)
     for name, v, lo in (("sonars", a.sonars, 2), ("episodes", a.episodes, 1),
-                        ("switch", a.switch, 1), ("workers", a.workers, 1)):
+                        ("switch", a.switch, 1), ("workers", a.workers, 1),
+                        ("copies", a.copies, 1)):
         if v < lo:
             raise ValueError(f"{name}={v}: expected an integer >= {lo}")
     seeds = episode_seeds(a.seed, a.episodes)
@@ -190,6 +229,10 @@ def main(argv: list[str] | None = None) -> int:
             "_team_gap_switch", {"network": a.network, "first": "planner",
                                  "switch": a.switch}),
     }
+    if a.variants:
+        rows["planner, replanning every step"] = ("_team_gap_replan", {})
+        rows[f"planner on {a.copies} cloud copies"] = ("_team_gap_copies",
+                                                       {"copies": a.copies})
     found = {label: play_split(name, kwargs=kw, **run)[0].astype(float)
              for label, (name, kw) in rows.items()}
     base = found["planner"]
