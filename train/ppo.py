@@ -182,8 +182,9 @@ class Args:
 
 
 BC_SCHEDULES = ("constant", "cosine")
-BC_AUGMENTS = ("none", "dihedral")
 """Learning-rate schedules of ``--bc-schedule``."""
+BC_AUGMENTS = ("none", "dihedral")
+"""Symmetries of ``--bc-augment`` (:mod:`train.augment`)."""
 BC_TEACHERS = ("greedy", "greedy-discounted", "planner", "sweep", "expanding-square", "sector")
 """Teachers of ``--bc-policy``: never the oracle, which knows the target's path."""
 
@@ -649,8 +650,8 @@ def _fit_to_teacher(model, a: Args, data, epochs: int, lr: float, rng, log,
                 idx = order[start : start + a.batch_size]
                 ob, act, mask = {k: v[idx] for k, v in obs.items()}, actions[idx], masks[idx]
                 if symmetries:
-                    g = symmetries[int(rng.integers(len(symmetries)))]
-                    ob, act, mask = g.observations(ob), g.actions(act), g.masks(mask)
+                    sym = symmetries[int(rng.integers(len(symmetries)))]
+                    ob, act, mask = sym.observations(ob), sym.actions(act), sym.masks(mask)
                 ob = {k: torch.as_tensor(v) for k, v in ob.items()}
                 act = torch.as_tensor(act)
                 values, log_prob, choice = _policy_outputs(
