@@ -480,3 +480,35 @@ def test_clone_fit_under_the_grid_symmetries(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="relabels the 9 moves"):
         ppo.augmentations(a.__class__(**{**a.__dict__, "bc_augment": "dihedral"}),
                           data[0], np.ones((4, 16), dtype=bool))
+
+
+def test_team_gap_script_hybrids_and_self_agreement(monkeypatch):
+    """scripts/team_gap.py: a hybrid that never switches plays exactly as the policy it
+    starts with, on the same episodes; the self-agreement probe records one row of 0/1
+    flags per planner step after the first; a bad hybrid is refused."""
+    import importlib.util
+
+    import agents
+    from agents.ppo import pretrained_path
+    from train.evaluate import episode_seeds
+
+    monkeypatch.setattr(agents, "POLICIES", dict(agents.POLICIES))  # the script registers
+    path = Path(__file__).resolve().parents[1] / "scripts" / "team_gap.py"
+    spec = importlib.util.spec_from_file_location("team_gap", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    net = str(pretrained_path(4))
+    seeds = episode_seeds(2, 3)
+    run = dict(seeds=seeds, sonars=4, overrides=agents.ppo.observation_options(net, 4),
+               workers=1)
+    for first, alone in (("ppo", "ppo:" + net), ("planner", "planner")):
+        hybrid, _ = script.play_split("_team_gap_switch", kwargs={
+            "network": net, "first": first, "switch": 99}, **run)
+        plain, _ = script.play_split(alone, kwargs={}, **run)
+        assert np.array_equal(hybrid, plain), first
+    _, rec = script.play_split("_team_gap_probe", kwargs={"network": net}, **run)
+    assert rec.shape[1] == 1 + 2 * 4 and len(rec) > 0
+    assert rec[:, 0].min() >= 1 and set(np.unique(rec[:, 1:])) <= {0, 1}
+    with pytest.raises(ValueError, match="first='both'"):
+        script.play_split("_team_gap_switch", kwargs={"network": net, "first": "both",
+                                                      "switch": 6}, **run)
