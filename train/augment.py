@@ -20,7 +20,11 @@ Why it is sound: the searchers' model has no preferred direction that the observ
 not show. The currents and drift that move the belief are seen only through the maps
 (the belief and its forecast), and they move with them; the grid's edges map onto
 themselves. So a planner's move in a state is, up to how it breaks ties, the transformed
-move in the transformed state. Any other key is refused (it might carry a direction).
+move in the transformed state. It is exact for that pair of states; what it adds is
+approximate when the scenario draws some directions more often than others (a prevailing
+current): the transformed samples then come from worlds the benchmark draws less often,
+and the fit learns the symmetric mapping. Any other key is refused (it might carry a
+direction).
 """
 
 from __future__ import annotations
