@@ -167,20 +167,26 @@ class PlannerPolicy(SearchPolicy):
         if seed is not None:
             self._seed = int(seed)
 
-    def forecast_cells(self, steps: int) -> tuple[np.ndarray, np.ndarray]:
-        """The belief's cloud drifted on through ``steps`` steps of t_i: (steps, N) cells
-        (``n_cells`` off the grid) and the (N,) weights. The drift's noise comes from the
-        policy's seed (``reset(seed)``)."""
+    def cloud(self) -> tuple[Any, np.ndarray]:
+        """The cloud the plan is made on: a copy of the belief's particles (a DriftState)
+        and their (N,) weights."""
         core, b = self.core, self.index
         N = core.n_particles
-        cloud = core.pf.state.rows(b * N, (b + 1) * N).copy()
+        return core.pf.state.rows(b * N, (b + 1) * N).copy(), core.pf._w[b].copy()
+
+    def forecast_cells(self, steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`cloud` drifted on through ``steps`` steps of t_i: (steps, N) cells
+        (``n_cells`` off the grid) and the (N,) weights. The drift's noise comes from the
+        policy's seed (``reset(seed)``)."""
+        core = self.core
+        cloud, weights = self.cloud()
         rng = np.random.default_rng(self._seed)
-        cells = np.empty((steps, N), dtype=np.int64)
+        cells = np.empty((steps, len(weights)), dtype=np.int64)
         for i in range(steps):
             core.drift.advance(cloud, core.scenario.step_s, rng)
             lab = core.grid.label(cloud.position[:, 0], cloud.position[:, 1])
             cells[i] = np.where(lab < 0, self.spec.n_cells, lab)
-        return cells, core.pf._w[b].copy()
+        return cells, weights
 
     def _plan_team(self, here: np.ndarray, steps: int) -> np.ndarray:
         cells, w = self.forecast_cells(steps)

@@ -134,17 +134,10 @@ class CopiesPlanner(PlannerPolicy):
         super().__init__(spec, env=env, index=index)
         self.copies = int(copies)
 
-    def forecast_cells(self, steps: int) -> tuple[np.ndarray, np.ndarray]:
-        core, b, R = self.core, self.index, self.copies
-        N = core.n_particles
-        cloud = core.pf.state.take(np.tile(np.arange(b * N, (b + 1) * N), R))
-        rng = np.random.default_rng(self._seed)
-        cells = np.empty((steps, R * N), dtype=np.int64)
-        for i in range(steps):
-            core.drift.advance(cloud, core.scenario.step_s, rng)
-            lab = core.grid.label(cloud.position[:, 0], cloud.position[:, 1])
-            cells[i] = np.where(lab < 0, self.spec.n_cells, lab)
-        return cells, np.tile(core.pf._w[b], R) / R
+    def cloud(self):
+        cloud, weights = super().cloud()
+        R = self.copies
+        return cloud.take(np.tile(np.arange(len(weights)), R)), np.tile(weights, R) / R
 
 
 agents.POLICIES["_team_gap_switch"] = SwitchPolicy

@@ -1,5 +1,6 @@
 """subsearch train / the PPO policy / render: short CI-safe runs (a few thousand steps)."""
 
+import dataclasses
 import json
 import tempfile
 from pathlib import Path
@@ -478,8 +479,8 @@ def test_clone_fit_under_the_grid_symmetries(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="bc_augment='flip'"):
         ppo.check_args(_args(tmp_path / "bad", bc_augment="flip"))
     with pytest.raises(ValueError, match="relabels the 9 moves"):
-        ppo.augmentations(a.__class__(**{**a.__dict__, "bc_augment": "dihedral"}),
-                          data[0], np.ones((4, 16), dtype=bool))
+        ppo.augmentations(dataclasses.replace(a, bc_augment="dihedral"), data[0],
+                          np.ones((4, 16), dtype=bool))
 
 
 def test_team_gap_script_hybrids_and_self_agreement(monkeypatch):
