@@ -402,36 +402,63 @@ def teacher_rollouts(a: Args, n_steps: int) -> tuple[dict[str, np.ndarray], np.n
     assignment), the action masks and the discounted returns (``a.gamma``; an episode cut by
     the end of the data is bootstrapped with 0). With ``a.bc_workers`` > 1 the streams are
     played in that many processes, a contiguous share each, and joined in stream order:
-    the same data as one process."""
+    the same data as one process. A worker hands its share over in ``.npy`` files that this
+    process maps, not through the pipe (a pickled share would be held twice on each side:
+    GBs for the team planner's data)."""
     T = max(1, math.ceil(n_steps / (a.num_envs * a.sonars)))
     shares = [s.tolist() for s in np.array_split(np.arange(a.num_envs), a.bc_workers)]
     if len(shares) == 1:
-        parts = [_teacher_play(a, T, shares[0])]
+        Obs, A, M, R, D = _teacher_play(a, T, shares[0])
     else:
         import multiprocessing
+        import tempfile
         from concurrent.futures import ProcessPoolExecutor
 
-        # spawn: a fresh interpreter, no copy of this process's torch and numba thread pools
-        with ProcessPoolExecutor(len(shares),
-                                 mp_context=multiprocessing.get_context("spawn")) as pool:
-            n = len(shares)
-            parts = list(pool.map(_teacher_play, [a] * n, [T] * n, shares, [True] * n))
-    Obs = {k: np.concatenate([p[0][k] for p in parts], axis=1) for k in parts[0][0]}
-    A, M, R, D = (np.concatenate([p[i] for p in parts], axis=1) for i in range(1, 5))
+        n = len(shares)
+        with tempfile.TemporaryDirectory(prefix="subsearch-teacher-") as tmp:
+            # spawn: a fresh interpreter, no copy of this process's torch and numba pools
+            with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn")) as pool:
+                dirs = [os.path.join(tmp, str(i)) for i in range(n)]
+                parts = [_load_share(d) for d in
+                         pool.map(_teacher_play, [a] * n, [T] * n, shares, dirs)]
+            Obs = {k: np.concatenate([p[0][k] for p in parts], axis=1) for k in parts[0][0]}
+            A, M, R, D = (np.concatenate([p[i] for p in parts], axis=1) for i in range(1, 5))
+            del parts  # the maps, before their files go
     G = discounted_returns(R, D, a.gamma)
     n = A.size  # T x slots
     flat = {k: v.reshape(n, *v.shape[2:]) for k, v in Obs.items()}
     return flat, A.reshape(n), M.reshape(n, -1), G.reshape(n).astype(np.float32)
 
 
-def _teacher_play(a: Args, T: int, streams: list[int], worker: bool = False):
+_SHARE = ("actions", "masks", "rewards", "ends")
+
+
+def _save_share(out: str, Obs: dict[str, np.ndarray], *arrays: np.ndarray) -> str:
+    """A worker's share of the teacher's play as ``.npy`` files in the new folder ``out``."""
+    os.makedirs(out)
+    for k, v in Obs.items():
+        np.save(os.path.join(out, f"obs.{k}.npy"), v)
+    for name, v in zip(_SHARE, arrays, strict=True):
+        np.save(os.path.join(out, f"{name}.npy"), v)
+    return out
+
+
+def _load_share(out: str) -> tuple:
+    """:func:`_save_share`'s files, memory-mapped: (Obs, actions, masks, rewards, ends)."""
+    names = sorted(f for f in os.listdir(out) if f.startswith("obs."))
+    Obs = {f[4:-4]: np.load(os.path.join(out, f), mmap_mode="r") for f in names}
+    return (Obs, *(np.load(os.path.join(out, f"{n}.npy"), mmap_mode="r") for n in _SHARE))
+
+
+def _teacher_play(a: Args, T: int, streams: list[int], out: str | None = None):
     """``T`` steps of the teacher on the training streams ``streams`` (indices among
     ``a.num_envs``): observations (T, slots, ...), actions, masks, rewards and episode ends
-    (T, slots), slots in stream order. ``worker``: in a process of its own, which first
-    takes ``a.threads``."""
+    (T, slots), slots in stream order. ``out``: in a worker process of its own, which first
+    takes ``a.threads`` and writes the arrays to that folder (:func:`_save_share`),
+    returning its path."""
     from agents import EnvSpec, make_policy
 
-    if worker:  # a new process starts with the libraries' defaults
+    if out is not None:  # a new process starts with the libraries' defaults
         use_threads(a.threads)
     base = bc_seed(a.seed)
     K = a.sonars
@@ -457,6 +484,8 @@ def _teacher_play(a: Args, T: int, streams: list[int], worker: bool = False):
         for b in np.flatnonzero(D[t][::K]):
             policies[b].reset()
     env.close()
+    if out is not None:
+        return _save_share(out, Obs, A, M, R, D)
     return Obs, A, M, R, D
 
 
