@@ -42,6 +42,16 @@ Inside (all tensor ops, batched; no Python loop over the batch):
    team env) and every other key flattened.
 6. Concatenated and passed through one Linear + ReLU to ``features_dim``.
 
+**Dihedral invariance** (``symmetries="dihedral"``, square grids and the 9 moves): the
+network sees each observation in the 8 frames of the square grid's symmetries
+(:mod:`agents.symmetry`: maps, positions and displacements transformed), stacked on the
+batch axis; the heads run on every frame, and :class:`ViewMean` averages them: the logits
+as the mean log-softmax of each frame's moves mapped back to the observation's own frame,
+the value as the mean. So a move in a state is, by construction, the transformed move in
+the transformed state (group averaging). It costs 8 forward passes; the parameters are
+those of one frame, and ``set_symmetrise(net, False)`` runs the single frame (behaviour
+cloning fits it that way, each minibatch under a random symmetry).
+
 :class:`SearchActorCritic` (used for export and safe loading, :mod:`agents.ppo`): the
 features, then ``pi_hidden`` Linear + activation layers and a Linear to ``n_actions`` logits;
 ``vf_hidden`` and a Linear to 1 for the value. Its parameter names follow SB3's
@@ -58,6 +68,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -66,8 +77,10 @@ __all__ = [
     "NetworkSettings",
     "SearchActorCritic",
     "SearchFeatures",
+    "ViewMean",
     "from_sb3_state_dict",
     "own_cell",
+    "set_symmetrise",
 ]
 
 TRANSFORMS = ("log1p", "cells", "linear")
@@ -75,6 +88,7 @@ TINY = 1e-30
 ENCODERS = ("cnn", "mlp")
 FRAMES = ("agent", "grid")
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
+SYMMETRIES = ("none", "dihedral")
 
 
 @dataclass(frozen=True)
@@ -125,6 +139,9 @@ class NetworkSettings:
     """Activation of the heads (``"tanh"``, SB3's default, or ``"relu"``)."""
     n_actions: int = 9
     """:class:`SearchActorCritic`: number of discrete actions."""
+    symmetries: str = "none"
+    """``"dihedral"``: invariant under the square grid's 8 symmetries by averaging over
+    them (module docstring; square grid, 9 moves); ``"none"``: one frame."""
     extra: dict[str, Any] = field(default_factory=dict, compare=False, hash=False)
     """Free-form notes kept in the model card (never read by the network)."""
 
@@ -149,6 +166,17 @@ class NetworkSettings:
         check("features_dim", self.features_dim >= 1, "an integer >= 1")
         check("activation", self.activation in ACTIVATIONS, f"one of {sorted(ACTIVATIONS)}")
         check("n_actions", self.n_actions >= 1, "an integer >= 1")
+        check("symmetries", self.symmetries in SYMMETRIES, f"one of {SYMMETRIES}")
+        if self.symmetries == "dihedral":
+            from .symmetry import KNOWN_KEYS
+
+            check("nx", self.nx == self.ny, f"a square grid for symmetries='dihedral' "
+                  f"(ny={self.ny})")
+            check("n_actions", self.n_actions == 9, "the 9 moves for symmetries='dihedral'")
+            unknown = sorted(set(self.map_keys + self.vector_keys) - set(KNOWN_KEYS))
+            if unknown:
+                raise ValueError(f"symmetries='dihedral': observation keys {unknown} have no "
+                                 f"known symmetry (known: {KNOWN_KEYS})")
 
     # ------------------------------------------------------------------ (de)serialise
     def to_dict(self) -> dict[str, Any]:
@@ -270,6 +298,9 @@ class SearchFeatures(nn.Module):
         self.head = nn.Sequential(nn.Linear(n_local + n_coarse + n_vector, s.features_dim),
                                   nn.ReLU())
         self.features_dim = s.features_dim
+        self.views = _views(s)
+        self.symmetrise = bool(self.views)
+        """Run every frame of :attr:`views` (the batch grows V-fold, frame-major)."""
 
     def maps(self, obs: Mapping[str, torch.Tensor]) -> torch.Tensor:
         """(N, M, ny, nx) transformed map channels."""
@@ -292,6 +323,9 @@ class SearchFeatures(nn.Module):
 
     def forward(self, obs: Mapping[str, torch.Tensor]) -> torch.Tensor:
         s = self.settings
+        if self.symmetrise:
+            frames = [g.tensors(obs) for g in self.views]
+            obs = {k: torch.cat([f[k] for f in frames]) for k in obs}
         x = self.maps(obs)
         n = x.shape[0]
         position = obs["position"]
@@ -329,6 +363,66 @@ class SearchFeatures(nn.Module):
         cy, cx = g.shape[-2:]
         w, _ = _window(g, ix // k, iy // k, cx - 1, cy - 1)
         return w
+
+def _views(s: NetworkSettings) -> list:
+    """The frames a network of settings ``s`` averages over (none: [])."""
+    if s.symmetries == "none":
+        return []
+    from .symmetry import dihedral
+
+    return dihedral(s.nx * s.ny)
+
+
+class ViewMean(nn.Linear):
+    """A Linear head on the V frames of each of N samples ((V N, in), frame-major, as
+    :class:`SearchFeatures` stacks them) -> (N, out), averaged over the frames: with
+    ``moves`` (V, out), the action of frame v that is action a in the sample's own frame,
+    the mean log-softmax of the logits mapped back (the policy head); without, the plain
+    mean (the value head). With ``symmetrise`` off, a plain Linear on one frame."""
+
+    def __init__(self, n_in: int, n_out: int, moves: torch.Tensor | None, views: int) -> None:
+        super().__init__(n_in, n_out)
+        self.views = views
+        self.symmetrise = True
+        self.register_buffer("moves", moves, persistent=False)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = super().forward(x)
+        if not self.symmetrise:
+            return y
+        y = y.reshape(self.views, -1, y.shape[-1])
+        if self.moves is not None:
+            y = torch.gather(torch.log_softmax(y, -1), 2,
+                             self.moves[:, None, :].expand(-1, y.shape[1], -1))
+        return y.mean(0)
+
+
+def symmetric_heads(s: NetworkSettings, action_net: nn.Linear,
+                    value_net: nn.Linear) -> tuple[nn.Linear, nn.Linear]:
+    """The policy and value heads for settings ``s``: unchanged for ``symmetries="none"``,
+    else :class:`ViewMean` heads with the same parameters."""
+    views = _views(s)
+    if not views:
+        return action_net, value_net
+    moves = torch.as_tensor(np.stack([g.move for g in views]))
+    out = []
+    for head, m in ((action_net, moves), (value_net, None)):
+        new = ViewMean(head.in_features, head.out_features, m, len(views))
+        new.load_state_dict(head.state_dict())
+        out.append(new)
+    return out[0], out[1]
+
+
+def set_symmetrise(module: nn.Module, on: bool) -> None:
+    """Run a dihedral network (its :class:`SearchFeatures` and :class:`ViewMean` heads,
+    anywhere inside ``module``) on all 8 frames (``on``) or on the single one; no effect
+    on a network without symmetries."""
+    for m in module.modules():
+        if isinstance(m, SearchFeatures):
+            m.symmetrise = bool(on and m.views)
+        elif isinstance(m, ViewMean):
+            m.symmetrise = bool(on)
+
 
 def _mlp(n_in: int, widths: tuple[int, ...], activation: str) -> nn.Sequential:
     layers: list[nn.Module] = []
@@ -368,9 +462,9 @@ class SearchActorCritic(nn.Module):
         s = self.settings = settings
         self.features_extractor = _Holder(SearchFeatures(s))  # SB3's "features_extractor.net"
         self.mlp_extractor = _Heads(s.features_dim, s)
-        self.action_net = nn.Linear(s.pi_hidden[-1] if s.pi_hidden else s.features_dim,
-                                    s.n_actions)
-        self.value_net = nn.Linear(s.vf_hidden[-1] if s.vf_hidden else s.features_dim, 1)
+        self.action_net, self.value_net = symmetric_heads(
+            s, nn.Linear(s.pi_hidden[-1] if s.pi_hidden else s.features_dim, s.n_actions),
+            nn.Linear(s.vf_hidden[-1] if s.vf_hidden else s.features_dim, 1))
 
     def forward(self, obs: Mapping[str, torch.Tensor]):
         f = self.features_extractor(obs)

@@ -66,6 +66,10 @@ class SearchPPOModule(TorchRLModule, ValueFunctionAPI):
         self.settings = network_settings(
             self.observation_space, self.action_space, dict(self.model_config or {})
         )
+        if self.settings.symmetries != "none":  # its 8 frames would be 8x the embeddings' rows
+            raise ValueError(f"network symmetries={self.settings.symmetries!r}: the RLlib "
+                             "module runs one frame ('none'); train a dihedral network with "
+                             "the SB3 backend")
         self.net = SearchActorCritic(self.settings)
 
     # ---------------------------------------------------------------- forward passes

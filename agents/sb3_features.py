@@ -10,6 +10,11 @@ The features module is held as ``.net``, so an SB3 policy's parameters are named
 ``features_extractor.net.*`` (with ``share_features_extractor=True``, SB3's default for PPO) and
 load into :class:`agents.networks.SearchActorCritic` unchanged. This module imports SB3;
 :mod:`agents.networks` does not.
+
+A dihedral network (``symmetries="dihedral"``) needs heads that average its 8 frames:
+:func:`policy_class` gives the SB3 policy class for the settings (``"MultiInputPolicy"``,
+or :class:`SymmetricPolicy` / :class:`SymmetricMaskablePolicy`, whose parameters are named
+as SB3's own).
 """
 
 from __future__ import annotations
@@ -18,11 +23,14 @@ from typing import Any
 
 import torch
 from gymnasium import spaces
+from sb3_contrib.common.maskable.policies import MaskableMultiInputActorCriticPolicy
+from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-from .networks import ACTIVATIONS, NetworkSettings, SearchFeatures
+from .networks import ACTIVATIONS, NetworkSettings, SearchFeatures, symmetric_heads
 
-__all__ = ["SearchFeaturesExtractor", "policy_kwargs", "settings_for"]
+__all__ = ["SearchFeaturesExtractor", "SymmetricMaskablePolicy", "SymmetricPolicy",
+           "policy_class", "policy_kwargs", "settings_for"]
 
 
 class SearchFeaturesExtractor(BaseFeaturesExtractor):
@@ -61,3 +69,33 @@ def policy_kwargs(venv=None, settings: NetworkSettings | None = None,
         "activation_fn": ACTIVATIONS[s.activation],
         "share_features_extractor": True,
     }
+
+
+class _SymmetricHeads:
+    """Mixin for an SB3 actor-critic policy over a dihedral :class:`SearchFeaturesExtractor`:
+    after SB3 builds (and initialises) the heads, they become
+    :class:`~agents.networks.ViewMean` heads with the same parameters, and the optimizer is
+    made again over them."""
+
+    def _build(self, lr_schedule) -> None:
+        super()._build(lr_schedule)
+        settings = self.features_extractor.net.settings
+        self.action_net, self.value_net = symmetric_heads(settings, self.action_net,
+                                                          self.value_net)
+        self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1),
+                                              **self.optimizer_kwargs)
+
+
+class SymmetricPolicy(_SymmetricHeads, MultiInputActorCriticPolicy):
+    """SB3 PPO's ``MultiInputPolicy`` for a dihedral network."""
+
+
+class SymmetricMaskablePolicy(_SymmetricHeads, MaskableMultiInputActorCriticPolicy):
+    """sb3-contrib MaskablePPO's ``MultiInputPolicy`` for a dihedral network."""
+
+
+def policy_class(settings: NetworkSettings, maskable: bool):
+    """The SB3 policy (class or name) for a network of ``settings``."""
+    if settings.symmetries == "none":
+        return "MultiInputPolicy"
+    return SymmetricMaskablePolicy if maskable else SymmetricPolicy

@@ -439,7 +439,7 @@ def test_clone_fit_under_the_grid_symmetries(tmp_path, monkeypatch):
 
     import train.ppo as ppo
     from agents.sb3_features import policy_kwargs, settings_for
-    from train.augment import dihedral
+    from agents.symmetry import dihedral
 
     a = _args(tmp_path / "fit", bc_augment="dihedral", batch_size=32)
     raw, venv = ppo.make_train_env(a)
@@ -513,3 +513,39 @@ def test_team_gap_script_hybrids_and_self_agreement(monkeypatch):
     with pytest.raises(ValueError, match="first='both'"):
         script.play_split("_team_gap_switch", kwargs={"network": net, "first": "both",
                                                       "switch": 6}, **run)
+
+
+def test_dihedral_team_network_trains_exports_and_stays_invariant(tmp_path):
+    """--net symmetries=dihedral: the clone's fit runs one frame under the symmetries, PPO
+    the 8-frame average (SB3's heads replaced, parameters named as SB3's own); the export
+    acts as the SB3 policy does and is invariant; a fit without the symmetries is refused."""
+    import train.ppo as ppo
+    from agents.networks import ViewMean
+    from agents.symmetry import dihedral
+
+    a = _args(tmp_path / "k2", sonars=2, num_envs=4, total_timesteps=256, eval_every=0,
+              net=["symmetries=dihedral"], bc_steps=64, bc_epochs=1, bc_augment="dihedral",
+              set=SHORT + ["agent_index=true", "last_moves=true"])
+    res = train(a)
+    model = load_sb3(res.checkpoint)  # MaskablePPO with SymmetricMaskablePolicy
+    assert type(model.policy).__name__ == "SymmetricMaskablePolicy"
+    assert isinstance(model.policy.action_net, ViewMean)
+    net, card = load_network(res.policy)
+    assert card["network"]["symmetries"] == "dihedral"
+    env = parallel_env(n_sonars=2, scenario="benchmark", horizon_steps=12, agent_index=True,
+                       last_moves=True)
+    obs, _ = env.reset(seed=4)
+    x = {k: torch.as_tensor(np.stack([obs[n][k] for n in env.agents])).float()
+         for k in obs[env.agents[0]]}
+    with torch.no_grad():
+        want = model.policy.get_distribution(x).distribution.logits
+        logits, value = net(x)
+        torch.testing.assert_close(torch.log_softmax(logits, 1), want, atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(value, model.policy.predict_values(x)[:, 0])
+        for g in dihedral(env.unwrapped.core.n_cells)[1:]:
+            torch.testing.assert_close(net(g.tensors(x))[0][:, torch.as_tensor(g.move)],
+                                       logits, atol=1e-5, rtol=1e-5)
+    actions = make_policy("ppo", env=env, path=res.policy).act(obs, None)
+    assert set(actions) == set(env.agents)
+    with pytest.raises(ValueError, match="bc_augment='none' must be 'dihedral'"):
+        ppo.check_args(dataclasses.replace(a, bc_augment="none"))

@@ -217,6 +217,12 @@ def check_args(a: Args) -> None:
         raise ValueError(f"bc_schedule={a.bc_schedule!r} is not one of {list(BC_SCHEDULES)}")
     if a.bc_augment not in BC_AUGMENTS:
         raise ValueError(f"bc_augment={a.bc_augment!r} is not one of {list(BC_AUGMENTS)}")
+    symmetric = overrides_of(a.net).get("symmetries", "none") != "none"
+    if symmetric and a.bc_steps and a.bc_augment != "dihedral":
+        # the clone's fit trains the one frame the 8 are averaged over
+        raise ValueError("net symmetries='dihedral' is fitted one frame at a time, each "
+                         f"minibatch under a symmetry: bc_augment={a.bc_augment!r} must be "
+                         "'dihedral'")
     if a.bc_threads < 0:
         raise ValueError(f"bc_threads={a.bc_threads!r}: expected an integer >= 0 (0: as "
                          "threads)")
@@ -633,9 +639,8 @@ def augmentations(a: Args, obs: dict[str, np.ndarray], masks: np.ndarray) -> lis
     actions are not the 9 moves)."""
     if a.bc_augment == "none":
         return []
+    from agents.symmetry import dihedral
     from subsearch_env.grid import MOVES
-
-    from .augment import dihedral
 
     if masks.shape[-1] != len(MOVES):
         raise ValueError(f"bc_augment={a.bc_augment!r} relabels the {len(MOVES)} moves; "
@@ -653,6 +658,8 @@ def _fit_to_teacher(model, a: Args, data, epochs: int, lr: float, rng, log,
     update)."""
     import torch
 
+    from agents.networks import set_symmetrise
+
     obs, actions, masks, returns = data
     n = len(actions)
     symmetries = augmentations(a, obs, masks)
@@ -667,6 +674,7 @@ def _fit_to_teacher(model, a: Args, data, epochs: int, lr: float, rng, log,
     for g in policy.optimizer.param_groups:
         g["lr"] = lr
     policy.set_training_mode(True)
+    set_symmetrise(policy, False)  # a dihedral network: its one frame, under the symmetries
     try:
         for epoch in range(epochs):
             order = rng.permutation(n)
@@ -703,6 +711,7 @@ def _fit_to_teacher(model, a: Args, data, epochs: int, lr: float, rng, log,
                     + ", ".join(f"{k[3:]} {v:.4f}" for k, v in tot.items()))
     finally:
         policy.set_training_mode(False)
+        set_symmetrise(policy, True)
         for g in policy.optimizer.param_groups:
             g["lr"] = lr
         torch.set_num_threads(threads)
@@ -963,7 +972,7 @@ def train(a: Args, extra_callbacks: list | None = None) -> TrainResult:
     from stable_baselines3.common.utils import set_random_seed
 
     from agents.ppo import export_sb3
-    from agents.sb3_features import policy_kwargs, settings_for
+    from agents.sb3_features import policy_class, policy_kwargs, settings_for
 
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -995,7 +1004,7 @@ def train(a: Args, extra_callbacks: list | None = None) -> TrainResult:
             def lr(progress_remaining: float, lr0: float = a.learning_rate) -> float:
                 return lr0 * progress_remaining
         model = algo_cls(
-            "MultiInputPolicy",
+            policy_class(settings, maskable=a.algo == "maskable"),
             venv,
             learning_rate=lr,
             n_steps=a.n_steps,

@@ -1,4 +1,5 @@
-"""The grid's symmetries, for behaviour cloning: flip and transpose a batch of samples.
+"""The grid's symmetries: flip and transpose a batch of samples (numpy) or observations
+(torch), for behaviour cloning's augmentation and for the dihedral-invariant network.
 
 A square grid has eight symmetries (the dihedral group of the square): the identity, three
 rotations, two mirror images and two diagonal ones. Each is a transpose (x and y swapped)
@@ -30,17 +31,25 @@ direction).
 from __future__ import annotations
 
 from collections.abc import Mapping
+from functools import cached_property
 
 import numpy as np
 
 from subsearch_env.grid import MOVES
 
-__all__ = ["MAP_KEYS", "Symmetry", "dihedral"]
+__all__ = ["KNOWN_KEYS", "MAP_KEYS", "Symmetry", "dihedral"]
 
 MAP_KEYS = ("belief", "forecast")
 POINT_KEYS = ("position",)
 VECTOR_KEYS = ("last_move",)
 FIXED_KEYS = ("time", "outside", "agent")
+KNOWN_KEYS = MAP_KEYS + POINT_KEYS + VECTOR_KEYS + FIXED_KEYS
+"""The observation keys whose transform is known; any other is refused."""
+
+
+def _unknown(key: str) -> ValueError:
+    return ValueError(f"observation key {key!r}: no known symmetry (maps {MAP_KEYS}, points "
+                      f"{POINT_KEYS}, displacements {VECTOR_KEYS}, unchanged {FIXED_KEYS})")
 
 
 class Symmetry:
@@ -93,9 +102,34 @@ class Symmetry:
             elif k in FIXED_KEYS:
                 out[k] = v
             else:
-                raise ValueError(f"observation key {k!r}: no known symmetry (maps "
-                                 f"{MAP_KEYS}, points {POINT_KEYS}, displacements "
-                                 f"{VECTOR_KEYS}, unchanged {FIXED_KEYS})")
+                raise _unknown(k)
+        return out
+
+    @cached_property
+    def _torch_tables(self):
+        import torch
+
+        sign = [-1.0 if self.flip_x else 1.0, -1.0 if self.flip_y else 1.0]
+        return (torch.as_tensor(self.source), torch.tensor(sign),
+                torch.tensor([float(self.flip_x), float(self.flip_y)]))
+
+    def tensors(self, obs: Mapping) -> dict:
+        """The same transform of a batch of observations as torch tensors (leading axis N;
+        the values equal :meth:`observations`'s to the bit)."""
+        source, sign, offset = self._torch_tables
+        out = {}
+        for k, v in obs.items():
+            if k in MAP_KEYS:
+                out[k] = v.index_select(-1, source)
+            elif k in POINT_KEYS or k in VECTOR_KEYS:
+                v = v.flip(-1) if self.swap else v
+                # a point's flipped coordinate is 1 - x (= -x + 1, one rounding), a
+                # displacement's -d
+                out[k] = v * sign.to(v.dtype) + (offset.to(v.dtype) if k in POINT_KEYS else 0.0)
+            elif k in FIXED_KEYS:
+                out[k] = v
+            else:
+                raise _unknown(k)
         return out
 
     def actions(self, actions: np.ndarray) -> np.ndarray:

@@ -1,5 +1,6 @@
-"""The grid's symmetries for behaviour cloning (train.augment): each one moves cells, moves,
-masks, positions and displacements consistently with the env's own move table."""
+"""The grid's symmetries (agents.symmetry): each one moves cells, moves, masks, positions and
+displacements consistently with the env's own move table; the dihedral network built on them
+is invariant by construction."""
 
 from __future__ import annotations
 
@@ -7,8 +8,8 @@ import numpy as np
 import pytest
 
 from agents.oracle import move_destinations
+from agents.symmetry import dihedral
 from subsearch_env import parallel_env
-from train.augment import dihedral
 
 
 @pytest.fixture(scope="module")
@@ -79,3 +80,65 @@ def test_refuses_unknown_keys_and_grids_that_are_not_square():
         dihedral(16)[1].observations({"heading": np.zeros((1, 2))})
     with pytest.raises(ValueError, match="square grid"):
         dihedral(12)
+
+
+def _team_batch(env, steps: int = 3) -> dict[str, np.ndarray]:
+    """A batch of real team observations (both sonars, a few steps into an episode)."""
+    obs, _ = env.reset(seed=5)
+    rng = np.random.default_rng(0)
+    for _ in range(steps):
+        obs, *_ = env.step({a: int(rng.integers(1, 9)) for a in env.agents})
+    return {k: np.stack([np.asarray(obs[a][k], dtype=np.float32) for a in obs])
+            for k in obs[env.agents[0]]}
+
+
+def test_torch_transform_equals_the_numpy_one_to_the_bit(team):
+    import torch
+
+    batch = _team_batch(team)
+    for g in dihedral(team.unwrapped.core.n_cells):
+        want = g.observations(batch)
+        got = g.tensors({k: torch.as_tensor(v) for k, v in batch.items()})
+        assert set(got) == set(want)
+        for k in want:
+            assert np.array_equal(got[k].numpy(), want[k]), (k, g.swap, g.flip_x, g.flip_y)
+
+
+def test_dihedral_network_is_invariant_and_its_single_frame_is_not(team):
+    import torch
+
+    from agents.networks import NetworkSettings, SearchActorCritic, set_symmetrise
+
+    space = team.observation_space(team.possible_agents[0])
+    net = SearchActorCritic(NetworkSettings.from_space(space, n_actions=9,
+                                                       symmetries="dihedral"))
+    batch = _team_batch(team)
+    x = {k: torch.as_tensor(v) for k, v in batch.items()}
+    with torch.no_grad():
+        logits, value = net(x)
+        assert logits.shape == (len(batch["belief"]), 9) and value.shape == (len(logits),)
+        for g in dihedral(team.unwrapped.core.n_cells):
+            lg, v = net(g.tensors(x))
+            # move a here is move g.move[a] in the transformed state
+            torch.testing.assert_close(lg[:, torch.as_tensor(g.move)], logits,
+                                       atol=1e-5, rtol=1e-5)
+            torch.testing.assert_close(v, value, atol=1e-5, rtol=1e-5)
+        set_symmetrise(net, False)  # one frame: a plain network, not invariant
+        one = net(x)[0]
+        g = dihedral(team.unwrapped.core.n_cells)[5]
+        moved = net(g.tensors(x))[0][:, torch.as_tensor(g.move)]
+        assert not torch.allclose(moved, one, atol=1e-3)
+
+
+def test_dihedral_settings_refuse_what_has_no_symmetry():
+    from agents.networks import NetworkSettings
+
+    with pytest.raises(ValueError, match="symmetries"):
+        NetworkSettings(nx=4, ny=4, symmetries="cyclic")
+    with pytest.raises(ValueError, match="nx"):
+        NetworkSettings(nx=4, ny=5, symmetries="dihedral")
+    with pytest.raises(ValueError, match="n_actions"):
+        NetworkSettings(nx=4, ny=4, n_actions=16, symmetries="dihedral")
+    with pytest.raises(ValueError, match="wind"):
+        NetworkSettings(nx=4, ny=4, vector_keys=("time", "wind"), vector_dims=(1, 2),
+                        symmetries="dihedral")
