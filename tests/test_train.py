@@ -549,3 +549,47 @@ def test_dihedral_team_network_trains_exports_and_stays_invariant(tmp_path):
     assert set(actions) == set(env.agents)
     with pytest.raises(ValueError, match="bc_augment='none' must be 'dihedral'"):
         ppo.check_args(dataclasses.replace(a, bc_augment="none"))
+
+
+def test_clone_scaling_script_fits_on_the_first_teams_and_scores_the_held_out(tmp_path,
+                                                                              monkeypatch):
+    """scripts/clone_scaling.py: each fit sees exactly the first N teams' samples, the
+    held-out teams are scored by phase (the phases add up to the whole), the rows are
+    written, and a team count that leaves nothing held out is refused."""
+    import importlib.util
+
+    import train.ppo as ppo
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "clone_scaling.py"
+    spec = importlib.util.spec_from_file_location("clone_scaling", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    a = _args(tmp_path / "run", sonars=2, num_envs=4, bc_steps=192, batch_size=32,
+              bc_data=str(tmp_path / "c.npz"))
+    ppo.teacher_data(a)  # writes the cache: 4 teams x 2 slots x 24 steps
+    args_json = tmp_path / "args.json"
+    args_json.write_text(json.dumps(dataclasses.asdict(a)))
+    fitted = []
+    fit = ppo._fit_to_teacher
+
+    def spy(model, a, data, *rest):
+        fitted.append(len(data[1]))
+        return fit(model, a, data, *rest)
+
+    monkeypatch.setattr(ppo, "_fit_to_teacher", spy)
+    out = tmp_path / "rows.json"
+    assert script.main([str(args_json), a.bc_data, "--teams", "1", "3", "--epochs", "1",
+                        "--held-out", "1", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    assert fitted == [48, 144] and [r["samples"] for r in rows] == fitted
+    with np.load(a.bc_data) as z:
+        step = np.rint(z["obs/time"][:, 0] * 12).astype(int)[np.arange(192) % 8 >= 6]
+    for r in rows:
+        parts = [(r[lab], ((step >= lo) & (step < hi)).sum())
+                 for lab, (lo, hi) in zip(("0", "1-5", "6-11", "12+"), script.PHASES,
+                                          strict=True)]
+        assert sum(n for _, n in parts) == 48
+        assert r["held_out"] == pytest.approx(
+            sum(v * n for v, n in parts if n) / 48, abs=1e-3)
+    with pytest.raises(ValueError, match="teams=4"):
+        script.main([str(args_json), a.bc_data, "--teams", "4", "--epochs", "1"])

@@ -144,7 +144,7 @@ class Args:
     """Symmetries of the clone's fit, one of train.ppo.BC_AUGMENTS: 'none', or 'dihedral'
     (each minibatch flipped, transposed or rotated by one of the square grid's eight
     symmetries, drawn at random: maps, positions, last moves, the teacher's moves and their
-    masks; train.augment). Needs a square grid and move actions."""
+    masks; agents.symmetry). Needs a square grid and move actions."""
     bc_threads: int = 0
     """Threads of torch while fitting the clone (the teacher does not play then); 0: the
     same as --threads. 2 on a 2-core machine fits about twice as fast."""
@@ -184,7 +184,7 @@ class Args:
 BC_SCHEDULES = ("constant", "cosine")
 """Learning-rate schedules of ``--bc-schedule``."""
 BC_AUGMENTS = ("none", "dihedral")
-"""Symmetries of ``--bc-augment`` (:mod:`train.augment`)."""
+"""Symmetries of ``--bc-augment`` (:mod:`agents.symmetry`)."""
 BC_TEACHERS = ("greedy", "greedy-discounted", "planner", "sweep", "expanding-square", "sector")
 """Teachers of ``--bc-policy``: never the oracle, which knows the target's path."""
 
@@ -653,7 +653,7 @@ def _fit_to_teacher(model, a: Args, data, epochs: int, lr: float, rng, log,
     """``epochs`` passes of the cross-entropy + value fit over ``data`` (obs, actions, masks,
     returns) in shuffled minibatches, the learning rate starting at ``lr`` and following
     ``a.bc_schedule`` (left at ``lr`` after), each minibatch under a random symmetry of
-    the grid with ``a.bc_augment`` (:mod:`train.augment`), torch on ``a.bc_threads``
+    the grid with ``a.bc_augment`` (:mod:`agents.symmetry`), torch on ``a.bc_threads``
     threads; the last epoch's mean losses and agreement (of each minibatch before its
     update)."""
     import torch
