@@ -21,14 +21,20 @@ live SB3 model) into the safe format.
 Acting: deterministic, the argmax of the logits over the allowed actions (``move`` mode: the
 moves that stay on the grid, recomputed from the observed position, as the hand-made
 policies do). One agent's observation gives an int; the PettingZoo team's observations (a
-dict agent -> observation) one batched forward pass and a dict agent -> int.
+dict agent -> observation) one batched forward pass and a dict agent -> int. Each forward
+pass runs on one torch thread (the caller's thread count is restored after): batches this
+small gain nothing from a second thread on a quiet machine, and torch's spinning thread
+pool collapses when another process keeps a core busy (2 cores, one busy: a 4-sonar
+evaluation ran at 5.8 episodes/s with torch's default 2 threads, 12.9 with one;
+quiet, 16.6 and 16.7).
 """
 
 from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -168,6 +174,21 @@ def observation_tensors(obs: Mapping[str, Any], batch: bool) -> dict[str, torch.
     return out
 
 
+@contextmanager
+def one_thread() -> Iterator[None]:
+    """Torch on one intra-op thread inside the block, the caller's count restored after
+    (module docstring: why a policy's forward passes run so)."""
+    n = torch.get_num_threads()
+    if n == 1:
+        yield
+        return
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)
+
+
 class PPOPolicy:
     """A trained network acting deterministically (see the module docstring).
 
@@ -241,7 +262,8 @@ class PPOPolicy:
         """(N,) int64 actions of a batch of observations (arrays with a leading axis)."""
         self._check_keys(observations)
         t = observation_tensors(observations, batch=True)
-        return self.net.act(t, self._mask(t["position"])).numpy()
+        with one_thread():
+            return self.net.act(t, self._mask(t["position"])).numpy()
 
     def act(self, observation: Mapping[str, Any], info: Any = None) -> Any:
         """Gymnasium: an int; PettingZoo team (dict agent -> observation): dict agent -> int.
@@ -249,7 +271,8 @@ class PPOPolicy:
         if "belief" in observation:
             self._check_keys(observation)
             t = observation_tensors(observation, batch=False)
-            return int(self.net.act(t, self._mask(t["position"]))[0])
+            with one_thread():
+                return int(self.net.act(t, self._mask(t["position"]))[0])
         agents = list(observation)
         keys = observation[agents[0]].keys()
         batch = {k: np.stack([np.asarray(observation[a][k]) for a in agents]) for k in keys}

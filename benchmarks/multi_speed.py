@@ -9,14 +9,18 @@ Prints, for random actions with resets included:
 * the shares of that time spent in the search core (``core.step``, ``core.reset``: timed
   around each call in the same run) and the rest per step: what the PettingZoo face adds;
 * the AEC env (``subsearch_env.env``): agent-steps/s;
-* with ``--sb3``, the parameter-sharing SB3 ``VecEnv`` (16 teams of 4): agent-steps/s.
+* with ``--sb3``, the parameter-sharing SB3 ``VecEnv`` (16 teams of 4): agent-steps/s;
+* with ``--policy``, the shipped 4-sonar PPO policy playing the parallel env: team steps/s
+  through ``PPOPolicy`` (its forward passes on one torch thread) and, for comparison, the
+  same network called directly on torch's own thread pool (the caller's thread count:
+  the default under the "default" conditions, 1 under "1 thread").
 
 At the end, the rates side by side under each condition of ``_load.py``: quiet machine
 with the default threads and with one thread (``threads=1``), and with ``--busy N`` N
 spinning background processes (default threads, one thread), interleaved in each round.
 
 Usage: ``python benchmarks/multi_speed.py [--steps N] [--sonars 4] [--repeats 3] [--sb3]
-[--busy N]``. Each figure is the best of ``--repeats`` runs. Not a test: nothing here
+[--policy] [--busy N]``. Each figure is the best of ``--repeats`` runs. Not a test: nothing here
 asserts on time.
 """
 
@@ -113,12 +117,51 @@ def sb3_rate(steps: int, n_teams: int, n_sonars: int, seed: int = 0, threads=Non
     return steps * venv.num_envs / (time.perf_counter() - start)
 
 
+def policy_rate(steps: int, threads=None, pool: bool = False, seed: int = 0) -> float:
+    """Team steps per second of the shipped 4-sonar PPO policy on the parallel env (its
+    observation options, resets included): through ``PPOPolicy.act`` or, with ``pool``,
+    the same network called on torch's thread pool. ``threads=1`` also sets torch's
+    thread count of this process to 1 for the run."""
+    import torch
+
+    from agents import make_policy
+    from agents.ppo import observation_options, observation_tensors
+
+    e = parallel_env(n_sonars=4, threads=threads, **observation_options(None, 4))
+    policy = make_policy("ppo", env=e)
+    before = torch.get_num_threads()
+    if threads == 1:
+        torch.set_num_threads(1)
+
+    def act(obs):
+        if not pool:
+            return policy.act(obs, None)
+        agents = list(obs)
+        batch = {k: np.stack([obs[a][k] for a in agents]) for k in obs[agents[0]]}
+        t = observation_tensors(batch, batch=True)
+        picked = policy.net.act(t, policy._mask(t["position"])).numpy()
+        return dict(zip(agents, picked.tolist(), strict=True))
+
+    try:
+        obs, _ = e.reset(seed=seed)
+        start = time.perf_counter()
+        for _ in range(steps):
+            obs, *_ = e.step(act(obs))
+            if not e.agents:
+                obs, _ = e.reset()
+        return steps / (time.perf_counter() - start)
+    finally:
+        torch.set_num_threads(before)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=20_000, help="team steps per run")
     parser.add_argument("--sonars", type=int, default=4, help="K")
     parser.add_argument("--repeats", type=int, default=3, help="runs per figure (best kept)")
     parser.add_argument("--sb3", action="store_true", help="also time the SB3 adapter")
+    parser.add_argument("--policy", action="store_true",
+                        help="also time the shipped 4-sonar PPO policy playing the env")
     parser.add_argument("--busy", type=int, default=0,
                         help="also measure with N background processes spinning")
     args = parser.parse_args()
@@ -159,6 +202,10 @@ def main() -> None:
         cases[f"ParameterSharingVecEnv 16x{K} agent-steps/s"] = (
             lambda th: sb3_rate(max(n // 16, 100), 16, K, threads=th)
         )
+    if args.policy:
+        m = max(n // 20, 100)
+        cases["shipped K=4 PPO policy, team steps/s"] = lambda th: policy_rate(m, th)
+        cases["  its network on torch's pool"] = lambda th: policy_rate(m, th, pool=True)
     fig, loads = measure(cases, args.busy, r)
     print(f"\nunder each condition, best of {r} interleaved rounds; {header(args.busy, loads)}")
     print(table([(k, {c: fig[c][k] for c in fig}, "/s") for k in cases], args.busy))
