@@ -23,10 +23,11 @@ moves that stay on the grid, recomputed from the observed position, as the hand-
 policies do). One agent's observation gives an int; the PettingZoo team's observations (a
 dict agent -> observation) one batched forward pass and a dict agent -> int. Each forward
 pass runs on one torch thread (the caller's thread count is restored after): batches this
-small gain nothing from a second thread on a quiet machine, and torch's spinning thread
-pool collapses when another process keeps a core busy (2 cores, one busy: a 4-sonar
-evaluation ran at 5.8 episodes/s with torch's default 2 threads, 12.9 with one;
-quiet, 16.6 and 16.7).
+small gain little from a second thread on a quiet machine, and torch's spinning thread
+pool collapses when another process keeps a core busy. ``python benchmarks/multi_speed.py
+--policy --busy 1`` (2 cores, the shipped 4-sonar policy playing the env): through this
+class 340 team steps/s quiet and 320 with one core busy; the same network on torch's
+default pool 361 quiet and 101 busy (0.30x of one thread on the quiet machine).
 """
 
 from __future__ import annotations
