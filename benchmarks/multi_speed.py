@@ -12,7 +12,7 @@ Prints, for random actions with resets included:
 * with ``--sb3``, the parameter-sharing SB3 ``VecEnv`` (16 teams of 4): agent-steps/s;
 * with ``--policy``, the shipped 4-sonar PPO policy playing the parallel env: team steps/s
   through ``PPOPolicy`` (its forward passes on one torch thread) and, for comparison, the
-  same network called directly on torch's own thread pool (the caller's thread count:
+  same calls with that guard lifted, on torch's own thread pool (the caller's thread count:
   the default under the "default" conditions, 1 under "1 thread").
 
 At the end, the rates side by side under each condition of ``_load.py``: quiet machine
@@ -120,38 +120,33 @@ def sb3_rate(steps: int, n_teams: int, n_sonars: int, seed: int = 0, threads=Non
 def policy_rate(steps: int, threads=None, pool: bool = False, seed: int = 0) -> float:
     """Team steps per second of the shipped 4-sonar PPO policy on the parallel env (its
     observation options, resets included): through ``PPOPolicy.act`` or, with ``pool``,
-    the same network called on torch's thread pool. ``threads=1`` also sets torch's
-    thread count of this process to 1 for the run."""
+    the same calls without its one-thread guard (torch's own thread pool). ``threads=1``
+    also sets torch's thread count of this process to 1 for the run."""
+    import contextlib
+
     import torch
 
+    import agents.ppo
     from agents import make_policy
-    from agents.ppo import observation_options, observation_tensors
 
-    e = parallel_env(n_sonars=4, threads=threads, **observation_options(None, 4))
+    e = parallel_env(n_sonars=4, threads=threads, **agents.ppo.observation_options(None, 4))
     policy = make_policy("ppo", env=e)
-    before = torch.get_num_threads()
+    before, guard = torch.get_num_threads(), agents.ppo.one_thread
     if threads == 1:
         torch.set_num_threads(1)
-
-    def act(obs):
-        if not pool:
-            return policy.act(obs, None)
-        agents = list(obs)
-        batch = {k: np.stack([obs[a][k] for a in agents]) for k in obs[agents[0]]}
-        t = observation_tensors(batch, batch=True)
-        picked = policy.net.act(t, policy._mask(t["position"])).numpy()
-        return dict(zip(agents, picked.tolist(), strict=True))
-
+    if pool:  # the same code path without the one-thread guard
+        agents.ppo.one_thread = contextlib.nullcontext
     try:
         obs, _ = e.reset(seed=seed)
         start = time.perf_counter()
         for _ in range(steps):
-            obs, *_ = e.step(act(obs))
+            obs, *_ = e.step(policy.act(obs, None))
             if not e.agents:
                 obs, _ = e.reset()
         return steps / (time.perf_counter() - start)
     finally:
         torch.set_num_threads(before)
+        agents.ppo.one_thread = guard
 
 
 def main() -> None:

@@ -38,19 +38,14 @@ def phase_label(lo: int, hi: int) -> str:
 
 
 def fresh_model(a):
-    """An untrained SB3 model of the run's algorithm, env and network."""
-    from agents.sb3_features import policy_class, policy_kwargs, settings_for
-    from train.ppo import make_train_env, overrides_of
+    """An untrained SB3 model of the run's algorithm, PPO settings and network, its
+    parameters drawn from ``a.seed``."""
+    from stable_baselines3.common.utils import set_random_seed
 
-    raw, venv = make_train_env(a)
-    settings = settings_for(raw, **overrides_of(a.net))
-    if a.algo == "maskable":
-        from sb3_contrib import MaskablePPO as Algo
-    else:
-        from stable_baselines3 import PPO as Algo
-    return Algo(policy_class(settings, maskable=a.algo == "maskable"), venv,
-                batch_size=a.batch_size, policy_kwargs=policy_kwargs(settings=settings),
-                seed=a.seed, device="cpu", verbose=0)
+    from train.ppo import make_train_env, new_model
+
+    set_random_seed(a.seed)
+    return new_model(a, *make_train_env(a))
 
 
 def held_out_agreement(model, obs, actions, masks, idx: np.ndarray,
@@ -73,8 +68,6 @@ def held_out_agreement(model, obs, actions, masks, idx: np.ndarray,
 
 
 def main(argv: list[str] | None = None) -> int:
-    import torch
-
     from train.ppo import Args, _fit_to_teacher, check_args, make_train_env, use_threads
 
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -120,7 +113,6 @@ def main(argv: list[str] | None = None) -> int:
         data = ({k: v[train_idx] for k, v in obs.items()}, actions[train_idx],
                 masks[train_idx], returns[train_idx])
         for e in o.epochs:
-            torch.manual_seed(a.seed)
             model = fresh_model(a)
             t0 = time.perf_counter()
             fit = _fit_to_teacher(model, a, data, e, a.bc_learning_rate,

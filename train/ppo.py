@@ -960,6 +960,47 @@ class TrainResult:
     validation: list[dict]
 
 
+def algorithm(a: Args):
+    """The SB3 algorithm class of ``a.algo``: sb3-contrib's MaskablePPO or SB3's PPO."""
+    if a.algo == "maskable":
+        from sb3_contrib import MaskablePPO
+
+        return MaskablePPO
+    from stable_baselines3 import PPO
+
+    return PPO
+
+
+def new_model(a: Args, raw_env, venv, tensorboard_log: str | None = None):
+    """An untrained model of ``a``'s algorithm, PPO settings and network (``a.net``) on
+    ``venv`` (:func:`make_train_env`'s pair); seed torch first for a given start."""
+    from agents.sb3_features import policy_class, policy_kwargs, settings_for
+
+    settings = settings_for(raw_env, **overrides_of(a.net))
+    lr: Any = a.learning_rate
+    if a.anneal_lr:
+        def lr(progress_remaining: float, lr0: float = a.learning_rate) -> float:
+            return lr0 * progress_remaining
+    return algorithm(a)(
+        policy_class(settings, maskable=a.algo == "maskable"),
+        venv,
+        learning_rate=lr,
+        n_steps=a.n_steps,
+        batch_size=a.batch_size,
+        n_epochs=a.n_epochs,
+        gamma=a.gamma,
+        gae_lambda=a.gae_lambda,
+        clip_range=a.clip_range,
+        ent_coef=a.ent_coef,
+        vf_coef=a.vf_coef,
+        max_grad_norm=a.max_grad_norm,
+        policy_kwargs=policy_kwargs(settings=settings),
+        tensorboard_log=tensorboard_log,
+        device="cpu",
+        verbose=0,
+    )
+
+
 def train(a: Args, extra_callbacks: list | None = None) -> TrainResult:
     """Train (or, with ``a.resume``, continue) a PPO policy; see the module docstring.
 
@@ -967,12 +1008,10 @@ def train(a: Args, extra_callbacks: list | None = None) -> TrainResult:
     again. ``extra_callbacks``: more SB3 callbacks (tests use one that interrupts).
     """
     check_args(a)
-    from stable_baselines3 import PPO
     from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.utils import set_random_seed
 
     from agents.ppo import export_sb3
-    from agents.sb3_features import policy_class, policy_kwargs, settings_for
 
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -983,44 +1022,19 @@ def train(a: Args, extra_callbacks: list | None = None) -> TrainResult:
     # seeding: torch, numpy, random here; the env streams from train_seeds (not SB3's seed)
     set_random_seed(a.seed)
     raw_env, venv = make_train_env(a)
-    algo_cls = PPO
-    if a.algo == "maskable":
-        from sb3_contrib import MaskablePPO
-
-        algo_cls = MaskablePPO
 
     best = None
     if a.resume:
         if not ckpt.is_file():
             raise ValueError(f"--resume: no checkpoint at {os.fspath(ckpt)!r}")
-        model = algo_cls.load(ckpt, env=venv, device="cpu")  # our own file (pickled)
+        # our own file (pickled)
+        model = algorithm(a).load(ckpt, env=venv, device="cpu")
         if (out / "best.json").is_file():
             b = json.loads((out / "best.json").read_text())
             best = (b["success_rate"], b["mean_return"])
     else:
-        settings = settings_for(raw_env, **overrides_of(a.net))
-        lr: Any = a.learning_rate
-        if a.anneal_lr:
-            def lr(progress_remaining: float, lr0: float = a.learning_rate) -> float:
-                return lr0 * progress_remaining
-        model = algo_cls(
-            policy_class(settings, maskable=a.algo == "maskable"),
-            venv,
-            learning_rate=lr,
-            n_steps=a.n_steps,
-            batch_size=a.batch_size,
-            n_epochs=a.n_epochs,
-            gamma=a.gamma,
-            gae_lambda=a.gae_lambda,
-            clip_range=a.clip_range,
-            ent_coef=a.ent_coef,
-            vf_coef=a.vf_coef,
-            max_grad_norm=a.max_grad_norm,
-            policy_kwargs=policy_kwargs(settings=settings),
-            tensorboard_log=os.fspath(out / "tb") if a.tensorboard else None,
-            device="cpu",
-            verbose=0,
-        )
+        model = new_model(a, raw_env, venv,
+                          tensorboard_log=os.fspath(out / "tb") if a.tensorboard else None)
     if not a.tensorboard:  # else SB3's learn() makes an empty log folder in the temp dir
         model.set_logger(Logger(None, []))
     (out / "args.json").write_text(json.dumps(asdict(a), indent=2) + "\n")
@@ -1070,7 +1084,7 @@ def train(a: Args, extra_callbacks: list | None = None) -> TrainResult:
         else None
     total = time.perf_counter() - t_run
     export_sb3(model, out / "final.pt", model_card(a, model, wall, None, bc_stats, total))
-    src = algo_cls.load(out / "best.zip", device="cpu") if (out / "best.zip").is_file() \
+    src = algorithm(a).load(out / "best.zip", device="cpu") if (out / "best.zip").is_file() \
         else model
     card = model_card(a, model, wall, best_res, bc_stats, total)
     card["training"]["exported"] = "best.zip" if src is not model else "last model"
