@@ -22,7 +22,10 @@ are kept while no look has found any yet); at most ``per_cell`` paths per end ce
 the beam spread. The best path by value (the look-ahead only orders the beam) is played
 from the first step; it is replanned only at a new episode (open-loop: module docstring).
 The settings were chosen on seeds 777 (40 episodes, 2026-12-17): width 64 gives the same
-value as 256 and 1,024 within 0.05 pp.
+value as 256 and 1,024 within 0.05 pp. A step's sums are compiled (numba, plain IEEE sums in a
+fixed order, so the same on every machine; session 11): 2.2x faster than the numpy they
+replaced, whose look-ahead (``einsum``) summed in another order. Paths of equal value to
+1e-16 can then rank the other way: on the 1,000 K = 4 evaluation episodes one plan changed.
 
 The cloud read at reset is the belief's own state (``env.unwrapped.core``), not the
 target: this policy sees no hidden information, but it needs the env (``env=``) to read the
@@ -35,6 +38,7 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
+from numba import njit
 from scipy.ndimage import gaussian_filter1d
 
 from .base import EnvSpec, SearchPolicy, TeamView, env_core
@@ -65,7 +69,50 @@ def look_ahead_kernel(ny: int, nx: int) -> np.ndarray:
                                         gaussian_filter1d(np.eye(nx), s, axis=0, mode="constant"))
             for s in SIGMAS)
     k.flags.writeable = False
-    return k
+    return k  # symmetric (each blur is): _beam_potential reads its rows as columns
+
+
+@njit(cache=True, nogil=True)
+def _beam_mass(cells_i: np.ndarray, W: np.ndarray, n_cells: int) -> np.ndarray:  # pragma: no cover
+    """(B, n_cells + 1): each path's particle weight in each cell (the last: off the grid),
+    summed in particle order (``np.bincount``'s order, so the same sums to the bit)."""
+    B, N = W.shape
+    mass = np.zeros((B, n_cells + 1))
+    for b in range(B):
+        for j in range(N):
+            mass[b, cells_i[j]] += W[b, j]
+    return mass
+
+
+@njit(cache=True, nogil=True)
+def _beam_potential(kernel: np.ndarray, d: np.ndarray, mass: np.ndarray,
+                    occupied: np.ndarray) -> np.ndarray:  # pragma: no cover
+    """(B, 9): ``kernel[d[b, m]] @ mass[b]``, summed over the ``occupied`` cells only (the
+    others hold no mass) in their order, reading the symmetric kernel by rows. A fixed order
+    of plain IEEE sums: the same on every machine."""
+    B, M = d.shape
+    out = np.zeros((B, M))
+    for b in range(B):
+        for c in occupied:
+            mb = mass[b, c]
+            row = kernel[c]
+            for m in range(M):
+                out[b, m] += row[d[b, m]] * mb
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _beam_miss(W: np.ndarray, parent: np.ndarray, pos: np.ndarray, cells_i: np.ndarray,
+               keep: float) -> np.ndarray:  # pragma: no cover
+    """The kept paths' particle weights: their parent's, times ``keep`` (1 - q) where the
+    particle is in the cell the path sweeps."""
+    K, N = len(parent), W.shape[1]
+    out = np.empty((K, N))
+    for k in range(K):
+        p, c = parent[k], pos[k]
+        for j in range(N):
+            out[k, j] = W[p, j] * keep if cells_i[j] == c else W[p, j]
+    return out
 
 
 def _rank_in_group(groups: np.ndarray) -> np.ndarray:
@@ -102,20 +149,19 @@ def beam_path(
     value = np.zeros(1)
     moves = np.zeros((1, 0), dtype=np.int64)
     for i in range(H):
-        B = len(pos)
-        flat = (np.arange(B)[:, None] * (C + 1) + cells[i][None, :]).ravel()
-        mass = np.bincount(flat, weights=W.ravel(), minlength=B * (C + 1)).reshape(B, C + 1)
+        cells_i = cells[i]
+        mass = _beam_mass(cells_i, W, C)  # (B, C + 1)
         d = dest[pos]  # (B, 9)
         total = value[:, None] + q * np.take_along_axis(mass, d, axis=1)
-        potential = np.einsum("bmc,bc->bm", kernel[d], mass[:, :C])  # at the 9 ends only
+        occupied = np.unique(cells_i)
+        potential = _beam_potential(kernel, d, mass, occupied[occupied < C])  # 9 ends only
         key = total + alpha * q * potential
         order = np.argsort(-key, axis=None, kind="stable")
         end = d.ravel()[order]
         order = order[_rank_in_group(end) < per_cell][:width]
         parent, move = np.divmod(order, 9)
         pos = d[parent, move]
-        hit = cells[i][None, :] == pos[:, None]
-        W = W[parent] * np.where(hit, 1.0 - q, 1.0)
+        W = _beam_miss(W, parent, pos, cells_i, 1.0 - q)
         value = total.ravel()[order]
         moves = np.concatenate([moves[parent], move[:, None]], axis=1)
     best = int(np.argmax(value))  # first maximum: the beam's order breaks ties

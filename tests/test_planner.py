@@ -11,7 +11,8 @@ import pytest
 
 from agents import POLICIES, EnvSpec, make_policy
 from agents.oracle import move_destinations
-from agents.planner import PlannerPolicy, beam_path, path_value
+from agents.planner import (PlannerPolicy, _beam_mass, _beam_miss, _beam_potential, beam_path,
+                            look_ahead_kernel, path_value)
 from subsearch_env import SubSearchEnv, SubSearchVectorEnv, parallel_env
 from train.evaluate import episode_seeds, play
 
@@ -51,6 +52,34 @@ def test_wide_beam_finds_the_best_path(q):
         path.append(p)
     assert value == pytest.approx(path_value(cells, w, np.array(path), q), abs=1e-12)
     assert value == pytest.approx(_best_by_brute_force(cells, w, 5, dest, q), abs=1e-12)
+
+
+def test_compiled_beam_step_equals_its_numpy_formulas():
+    """The compiled pieces of one beam step against the numpy they replaced: the mass per
+    cell (``np.bincount``: equal to the bit), the parents' weights after the sweep (equal
+    to the bit) and the look-ahead over the occupied cells (``einsum`` over all cells:
+    equal up to the order of the sums). The kernel is symmetric, as the rows-as-columns
+    read needs."""
+    rng = np.random.default_rng(7)
+    ny, nx, B, N, q = 8, 8, 12, 200, 0.7
+    C = nx * ny
+    kernel = look_ahead_kernel(ny, nx)
+    assert np.array_equal(kernel, kernel.T)
+    cells_i = np.where(rng.random(N) < 0.2, C, rng.integers(0, C // 2, N))  # some off grid
+    W = rng.random((B, N))
+    mass = _beam_mass(cells_i, W, C)
+    flat = (np.arange(B)[:, None] * (C + 1) + cells_i[None, :]).ravel()
+    assert np.array_equal(mass, np.bincount(flat, weights=W.ravel(),
+                                            minlength=B * (C + 1)).reshape(B, C + 1))
+    d = move_destinations(nx, ny)[rng.integers(0, C, B)]
+    occupied = np.unique(cells_i)
+    got = _beam_potential(kernel, d, mass, occupied[occupied < C])
+    want = np.einsum("bmc,bc->bm", kernel[d], mass[:, :C])
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=0)
+    parent, pos = rng.integers(0, B, 9), rng.integers(0, C, 9)
+    hit = cells_i[None, :] == pos[:, None]
+    assert np.array_equal(_beam_miss(W, parent, pos, cells_i, 1.0 - q),
+                          W[parent] * np.where(hit, 1.0 - q, 1.0))
 
 
 def test_plan_value_is_the_cloud_mass_it_sweeps():
