@@ -210,6 +210,53 @@ def test_summary_statistics_on_known_records():
     assert 0.0 <= lo <= 0.75 <= hi <= 1.0
 
 
+def test_against_pairs_every_policy_with_a_second_one_too():
+    """``against``: each policy's paired differences with that policy as well as greedy's
+    (the greedy ones unchanged by it); an unknown name is refused."""
+    window = 10.0
+
+    def rec(detected, ttd):
+        return EpisodeRecords(seeds=np.arange(4), detected=np.array(detected),
+                              time_to_detect_s=np.array(ttd), cost=np.ones(4),
+                              ret=np.zeros(4), steps=np.ones(4, dtype=int))
+
+    records = {"greedy": rec([False, False, True, True], [np.nan, np.nan, 3.0, 9.0]),
+               "a": rec([True, False, True, False], [2.0, np.nan, 4.0, np.nan]),
+               "b": rec([True, True, True, True], [1.0, 5.0, 4.0, 8.0])}
+    plain = summarise(records, window, seed=0)
+    out = summarise(records, window, seed=0, against="a")
+    assert out["b"]["paired_success_diff_vs_against"][0] == pytest.approx(0.5)
+    # restricted times: b (1, 5, 4, 8), a (2, 10, 4, 10)
+    assert out["b"]["paired_restricted_time_diff_vs_against_s"][0] == pytest.approx(-2.0)
+    assert out["a"]["paired_success_diff_vs_against"] == [0.0, 0.0, 0.0]
+    # greedy (F, F, T, T) against a (T, F, T, F): one more and one fewer; times (10, 10, 3, 9)
+    assert out["greedy"]["paired_success_diff_vs_against"][0] == pytest.approx(0.0)
+    assert out["greedy"]["paired_restricted_time_diff_vs_against_s"][0] == pytest.approx(1.5)
+    for name in records:
+        assert (out[name]["paired_success_diff_vs_greedy"]
+                == plain[name]["paired_success_diff_vs_greedy"])
+        assert "paired_success_diff_vs_against" not in plain[name]
+    with pytest.raises(ValueError, match="against='c'"):
+        summarise(records, window, against="c")
+
+
+def test_against_in_the_cli_adds_a_column_and_a_key(tmp_path, capsys):
+    args = ["evaluate", "--episodes", "4", "--policies", "greedy,sweep,random",
+            "--set", "horizon_steps=8", "--seed", "3", "--no-progress", "--batch", "4"]
+    assert main(args + ["--against", "sweep", "--json", str(tmp_path / "a.json")]) == 0
+    data = json.loads((tmp_path / "a.json").read_text())
+    assert data["against"] == "sweep"
+    assert data["policies"]["sweep"]["paired_success_diff_vs_against"] == [0.0, 0.0, 0.0]
+    md = (tmp_path / "a.md").read_text()
+    assert "Δ success vs sweep [95% CI]" in md
+    assert all(line.count("|") == 11 for line in md.splitlines() if line.startswith("|"))
+    assert main(args + ["--json", str(tmp_path / "b.json")]) == 0
+    assert "against" not in json.loads((tmp_path / "b.json").read_text())
+    capsys.readouterr()
+    assert main(args + ["--against", "oracle"]) == 2
+    assert "against='oracle'" in capsys.readouterr().err
+
+
 def test_bootstrap_ci_is_deterministic_and_covers():
     rng = np.random.default_rng(0)
     x = rng.normal(3.0, 1.0, 400)

@@ -327,13 +327,34 @@ def _mean(x: np.ndarray) -> float:
     return float(np.mean(x)) if len(x) else math.nan
 
 
+def _paired(r: EpisodeRecords, ref: EpisodeRecords, window_s: float, ci, tag: str,
+            names: tuple[str, str]) -> tuple[list[float], list[float]]:
+    """Paired differences of ``r`` against ``ref`` on the same episodes: success and
+    restricted mean time, each [estimate, lo, hi]; ``tag`` keys their bootstrap seeds."""
+    if not np.array_equal(ref.seeds, r.seeds):
+        raise ValueError(f"policy {names[0]!r} played other episodes than {names[1]!r}")
+
+    def restricted(x: EpisodeRecords) -> np.ndarray:
+        return np.where(x.detected, np.minimum(x.time_to_detect_s, window_s), window_s)
+
+    d = r.detected.astype(np.float64) - ref.detected.astype(np.float64)
+    dt = restricted(r) - restricted(ref)
+    return ([_mean(d), *ci(d, f"paired-success{tag}")],
+            [_mean(dt), *ci(dt, f"paired-rmst{tag}")])
+
+
 def summarise(
     records: dict[str, EpisodeRecords], window_s: float, seed: int = 0,
-    curve_times_s: np.ndarray | None = None,
+    curve_times_s: np.ndarray | None = None, against: str | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Per-policy statistics (module docstring) from the per-episode records; ``window_s``
-    is tau = horizon - t0; ``curve_times_s`` the times (since t0) of the detection curve."""
+    is tau = horizon - t0; ``curve_times_s`` the times (since t0) of the detection curve;
+    ``against``: a second policy of ``records`` to pair every policy with, beside greedy
+    (``paired_success_diff_vs_against``, ``paired_restricted_time_diff_vs_against_s``)."""
     ref = records.get(REFERENCE)
+    if against is not None and against not in records:
+        raise ValueError(f"against={against!r} is not one of the policies played: "
+                         f"{sorted(records)}")
     out: dict[str, dict[str, Any]] = {}
     if curve_times_s is None:
         curve_times_s = np.linspace(0.0, window_s, 49)
@@ -364,15 +385,13 @@ def summarise(
             "label": LABELS.get(name, name),
         }
         if ref is not None:
-            if not np.array_equal(ref.seeds, r.seeds):
-                raise ValueError(f"policy {name!r} played other episodes than {REFERENCE!r}")
-            d = success - ref.detected.astype(np.float64)
-            ref_restricted = np.where(
-                ref.detected, np.minimum(ref.time_to_detect_s, window_s), window_s
-            )
-            dt = restricted - ref_restricted
-            entry["paired_success_diff_vs_greedy"] = [_mean(d), *ci(d, "paired-success")]
-            entry["paired_restricted_time_diff_vs_greedy_s"] = [_mean(dt), *ci(dt, "paired-rmst")]
+            (entry["paired_success_diff_vs_greedy"],
+             entry["paired_restricted_time_diff_vs_greedy_s"]) = _paired(
+                r, ref, window_s, ci, "", (name, REFERENCE))
+        if against is not None:
+            (entry["paired_success_diff_vs_against"],
+             entry["paired_restricted_time_diff_vs_against_s"]) = _paired(
+                r, records[against], window_s, ci, "-against", (name, against))
         times = np.asarray(curve_times_s, dtype=np.float64)
         detected_t = np.sort(ttd)
         prob = np.searchsorted(detected_t, times + 1e-6, side="right") / max(len(success), 1)
@@ -413,10 +432,13 @@ class Evaluation:
     records: dict[str, EpisodeRecords]
     summary: dict[str, dict[str, Any]]
     settings: dict[str, Any] = field(default_factory=dict)
+    against: str | None = None  # a second policy every one is paired with, beside greedy
 
     def to_dict(self) -> dict[str, Any]:
+        extra = {} if self.against is None else {"against": self.against}
         return _clean(
             {
+                **extra,
                 "scenario": self.scenario,
                 "episodes": self.episodes,
                 "seed": self.seed,
@@ -445,27 +467,34 @@ class Evaluation:
         def num(v, fmt="{:.3f}"):
             return "–" if v is None or not math.isfinite(v) else fmt.format(v)
 
+        def pp(diff):
+            return (f"| {num(100 * diff[0], '{:+.1f}')} [{num(100 * diff[1], '{:+.1f}')}, "
+                    f"{num(100 * diff[2], '{:+.1f}')}] pp ")
+
+        vs = "" if self.against is None else f" and against {self.against}"
+        head = "" if self.against is None else f" Δ success vs {self.against} [95% CI] |"
         lines = [
             f"Scenario `{self.scenario}`, {self.episodes} episodes (seed {self.seed}), "
             f"{self.sonars} sonar{'s' if self.sonars > 1 else ''}, `{self.action_mode}` "
             f"actions; times from the first search t0, horizon {self.window_s / 3600:.3g} h; "
-            "95% bootstrap CIs; Δ is paired against greedy"
+            f"95% bootstrap CIs; Δ is paired against greedy{vs}"
             + ("; the oracle knows the target's path (the bound, not a searcher)."
                if "oracle" in self.summary else "."),
             "",
-            "| policy | success [95% CI] | Δ success vs greedy [95% CI] | mean TTD (h) "
-            "| median TTD (h) | restricted mean time (h) | mean cost | cost / success "
-            "| mean return |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "| policy | success [95% CI] | Δ success vs greedy [95% CI] |" + head
+            + " mean TTD (h) | median TTD (h) | restricted mean time (h) | mean cost "
+            "| cost / success | mean return |",
+            "|---|---|---|---|---|---|---|---|---|" + ("" if self.against is None else "---|"),
         ]
         for name, e in self.summary.items():
             lo, hi = e["success_ci"]
             diff = e.get("paired_success_diff_vs_greedy", [math.nan] * 3)
+            other = ("" if self.against is None
+                     else pp(e.get("paired_success_diff_vs_against", [math.nan] * 3)))
             lines.append(
                 f"| {LABELS.get(name, name)} | {pct(e['success_rate'])} [{pct(lo)}, {pct(hi)}] "
-                f"| {num(100 * diff[0], '{:+.1f}')} [{num(100 * diff[1], '{:+.1f}')}, "
-                f"{num(100 * diff[2], '{:+.1f}')}] pp "
-                f"| {h(e['mean_time_to_detect_s'])} | {h(e['median_time_to_detect_s'])} "
+                + pp(diff) + other
+                + f"| {h(e['mean_time_to_detect_s'])} | {h(e['median_time_to_detect_s'])} "
                 f"| {h(e['restricted_mean_time_s'])} | {num(e['mean_cost'])} "
                 f"| {num(e['cost_per_success'])} | {num(e['mean_return'])} |"
             )
@@ -546,11 +575,13 @@ def evaluate(
     policy_kwargs: dict[str, dict[str, Any]] | None = None,
     batch: int = 64,
     progress: bool = False,
+    against: str | None = None,
 ) -> Evaluation:
     """Play every policy (plus ``greedy``, the reference) on the same ``episodes`` seeded
     episodes and summarise (module docstring). ``policies``: None for
     :func:`default_policies`. ``policy_kwargs``: constructor arguments by policy name
-    (e.g. ``{"greedy-discounted": {"discount": 0.9}}``)."""
+    (e.g. ``{"greedy-discounted": {"discount": 0.9}}``). ``against``: one of the policies,
+    which every policy is also paired with (e.g. a shipped policy against new candidates)."""
     from agents import POLICIES, is_policy_name
     from subsearch_env.gym_env import CORE_OPTIONS
     from subsearch_env.scenario import Scenario, load_scenario
@@ -567,6 +598,8 @@ def evaluate(
                              "ppo:PATH or rllib:PATH")
     if REFERENCE not in names:
         names.insert(0, REFERENCE)
+    if against is not None and against not in names:
+        raise ValueError(f"against={against!r} is not one of the policies: {names}")
     policy_kwargs = policy_kwargs or {}
     label = scenario.name if isinstance(scenario, Scenario) else str(scenario)
     seeds = episode_seeds(seed, int(episodes))
@@ -591,7 +624,7 @@ def evaluate(
             )
     window = scn.horizon_s - scn.t0_s
     curve_times = np.linspace(0.0, window, scn.horizon_steps + 1)
-    summary = summarise(records, window, seed, curve_times)
+    summary = summarise(records, window, seed, curve_times, against)
     settings = {
         "overrides": {k: (list(v) if isinstance(v, tuple) else v)
                       for k, v in sorted((overrides or {}).items())},
@@ -610,6 +643,7 @@ def evaluate(
         records=records,
         summary=summary,
         settings=settings,
+        against=against,
     )
 
 
@@ -621,7 +655,8 @@ unless --markdown/--plot say otherwise, FILE's .md table and .png figure beside 
 JSON: {"scenario", "episodes", "seed", "sonars", "action_mode", "policies": {NAME:
 {"success_rate", "success_ci": [lo, hi], "mean_time_to_detect_s", "median_time_to_detect_s",
 "restricted_mean_time_s", "mean_cost", "cost_per_success", "mean_return",
-"paired_success_diff_vs_greedy": [est, lo, hi], "detection_curve", ...}}}; times in seconds
+"paired_success_diff_vs_greedy": [est, lo, hi], "detection_curve", ...}}}; with --against
+NAME also "against": NAME and per policy "paired_success_diff_vs_against"; times in seconds
 from the first search t0; null where undefined (no success).
 
 examples:
@@ -631,6 +666,7 @@ examples:
   subsearch evaluate --scenario paper-drift --set horizon_steps=16 --discount 0.9
   subsearch evaluate --policies greedy,rllib:runs/rllib/checkpoint --episodes 200
   subsearch evaluate --policies greedy,ppo:runs/a/policy.pt,ppo:runs/b/policy.pt
+  subsearch evaluate --sonars 4 --policies ppo,ppo:runs/new/policy.pt --against ppo
 """
 
 
@@ -683,6 +719,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="override a scenario field (TOML value); repeatable")
     p.add_argument("--batch", type=positive_int, default=64, metavar="B",
                    help="vector-env batch size of single-sonar runs (default: %(default)s)")
+    p.add_argument("--against", metavar="NAME",
+                   help="one of --policies that every policy is also paired with (a column "
+                   "of paired differences beside greedy's), e.g. the shipped ppo against "
+                   "ppo:PATH candidates")
     p.add_argument("--json", type=Path, metavar="FILE.json", help="write the results here")
     p.add_argument("--markdown", type=Path, metavar="FILE.md",
                    help="write the table here (default with --json: FILE.md)")
@@ -713,6 +753,7 @@ def run(args: argparse.Namespace) -> int:
         policy_kwargs=kwargs,
         batch=args.batch,
         progress=args.progress,
+        against=args.against,
     )
     written = result.write(args.json, markdown, plot)
     print(result.markdown(), end="")
