@@ -13,15 +13,18 @@ Prints, for random actions with resets included:
 * with ``--policy``, the shipped 4-sonar PPO policy playing the parallel env: team steps/s
   through ``PPOPolicy`` (its forward passes on one torch thread) and, for comparison, the
   same calls with that guard lifted, on torch's own thread pool (the caller's thread count:
-  the default under the "default" conditions, 1 under "1 thread").
+  the default under the "default" conditions, 1 under "1 thread");
+* with ``--planner``, the team ``planner`` (``agents/planner.py``: a beam search per sonar
+  at each episode's start, its step compiled) playing the parallel env: team steps/s, the
+  rate at which it plays a clone's training data.
 
 At the end, the rates side by side under each condition of ``_load.py``: quiet machine
 with the default threads and with one thread (``threads=1``), and with ``--busy N`` N
 spinning background processes (default threads, one thread), interleaved in each round.
 
 Usage: ``python benchmarks/multi_speed.py [--steps N] [--sonars 4] [--repeats 3] [--sb3]
-[--policy] [--busy N]``. Each figure is the best of ``--repeats`` runs. Not a test: nothing here
-asserts on time.
+[--policy] [--planner] [--busy N]``. Each figure is the best of ``--repeats`` runs. Not a
+test: nothing here asserts on time.
 """
 
 from __future__ import annotations
@@ -149,6 +152,22 @@ def policy_rate(steps: int, threads=None, pool: bool = False, seed: int = 0) -> 
         agents.ppo.one_thread = guard
 
 
+def planner_rate(steps: int, threads=None, seed: int = 0) -> float:
+    """Team steps per second of the team planner on the 4-sonar parallel env (resets, and so
+    its plans, included)."""
+    from agents import make_policy
+
+    e = parallel_env(n_sonars=4, threads=threads)
+    policy = make_policy("planner", env=e)
+    obs, _ = e.reset(seed=seed)
+    start = time.perf_counter()
+    for _ in range(steps):
+        obs, *_ = e.step(policy.act(obs, None))
+        if not e.agents:
+            obs, _ = e.reset()
+    return steps / (time.perf_counter() - start)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=20_000, help="team steps per run")
@@ -157,6 +176,8 @@ def main() -> None:
     parser.add_argument("--sb3", action="store_true", help="also time the SB3 adapter")
     parser.add_argument("--policy", action="store_true",
                         help="also time the shipped 4-sonar PPO policy playing the env")
+    parser.add_argument("--planner", action="store_true",
+                        help="also time the team planner playing the env")
     parser.add_argument("--busy", type=int, default=0,
                         help="also measure with N background processes spinning")
     args = parser.parse_args()
@@ -201,6 +222,8 @@ def main() -> None:
         m = max(n // 20, 100)
         cases["shipped K=4 PPO policy, team steps/s"] = lambda th: policy_rate(m, th)
         cases["  its network on torch's pool"] = lambda th: policy_rate(m, th, pool=True)
+    if args.planner:
+        cases["team planner, team steps/s"] = lambda th: planner_rate(max(n // 20, 100), th)
     fig, loads = measure(cases, args.busy, r)
     print(f"\nunder each condition, best of {r} interleaved rounds; {header(args.busy, loads)}")
     print(table([(k, {c: fig[c][k] for c in fig}, "/s") for k in cases], args.busy))

@@ -11,8 +11,15 @@ import pytest
 
 from agents import POLICIES, EnvSpec, make_policy
 from agents.oracle import move_destinations
-from agents.planner import (PlannerPolicy, _beam_mass, _beam_miss, _beam_potential, beam_path,
-                            look_ahead_kernel, path_value)
+from agents.planner import (
+    PlannerPolicy,
+    _beam_mass,
+    _beam_miss,
+    _beam_potential,
+    beam_path,
+    look_ahead_kernel,
+    path_value,
+)
 from subsearch_env import SubSearchEnv, SubSearchVectorEnv, parallel_env
 from train.evaluate import episode_seeds, play
 
