@@ -25,7 +25,8 @@ The settings were chosen on seeds 777 (40 episodes, 2026-12-17): width 64 gives 
 value as 256 and 1,024 within 0.05 pp. A step's sums are compiled (numba, plain IEEE sums in a
 fixed order, so the same on every machine; session 11): 2.2x faster than the numpy they
 replaced, whose look-ahead (``einsum``) summed in another order. Paths of equal value to
-1e-16 can then rank the other way: on the 1,000 K = 4 evaluation episodes one plan changed.
+1e-16 can then rank the other way: of the 1,000 evaluation episodes, 3 changed with one sonar
+and 1 with four (each found 1-5 steps earlier; the success rates are unchanged).
 
 The cloud read at reset is the belief's own state (``env.unwrapped.core``), not the
 target: this policy sees no hidden information, but it needs the env (``env=``) to read the
