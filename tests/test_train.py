@@ -593,3 +593,42 @@ def test_clone_scaling_script_fits_on_the_first_teams_and_scores_the_held_out(tm
             sum(v * n for v, n in parts if n) / 48, abs=1e-3)
     with pytest.raises(ValueError, match="teams=4"):
         script.main([str(args_json), a.bc_data, "--teams", "4", "--epochs", "1"])
+
+
+def test_dagger_join_grows_the_teacher_data_in_place_only_when_safe(tmp_path):
+    """train.ppo._grown: the rows of a DAgger round appended as np.concatenate would, in
+    place (the same root buffer, resized) for an owned array and for np.load's views of a
+    whole buffer; a new array for a part of a buffer (which is left untouched) or another
+    dtype."""
+    from train.ppo import _grown
+
+    rng = np.random.default_rng(0)
+    extra = rng.random((3, 2, 4)).astype(np.float32)
+
+    def root(x):
+        while isinstance(x.base, np.ndarray):
+            x = x.base
+        return x
+
+    owned = rng.random((5, 2, 4)).astype(np.float32)
+    want = np.concatenate([owned, extra])
+    out = _grown(owned, extra)
+    np.testing.assert_array_equal(out, want)
+    assert root(out) is owned  # its buffer, resized
+    np.savez(tmp_path / "d.npz", x=want)
+    with np.load(tmp_path / "d.npz") as z:
+        loaded = z["x"]
+    assert not loaded.flags.owndata  # a view of np.load's own buffer
+    base = root(loaded)
+    out = _grown(loaded, extra)
+    np.testing.assert_array_equal(out, np.concatenate([want, extra]))
+    assert root(out) is base
+    big = rng.random((8, 2, 4)).astype(np.float32)
+    before = big.copy()
+    out = _grown(big[:5], extra)  # a part: copied, the whole left as it was
+    np.testing.assert_array_equal(out, np.concatenate([before[:5], extra]))
+    np.testing.assert_array_equal(big, before)
+    assert root(out) is not big
+    ints = np.arange(6).reshape(3, 2)
+    out = _grown(ints, np.ones((1, 2)))
+    assert out.dtype == np.float64 and root(out) is not ints

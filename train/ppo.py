@@ -425,15 +425,33 @@ def teacher_rollouts(a: Args, n_steps: int) -> tuple[dict[str, np.ndarray], np.n
             # spawn: a fresh interpreter, no copy of this process's torch and numba pools
             with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn")) as pool:
                 dirs = [os.path.join(tmp, str(i)) for i in range(n)]
-                parts = [_load_share(d) for d in
-                         pool.map(_teacher_play, [a] * n, [T] * n, shares, dirs)]
-            Obs = {k: np.concatenate([p[0][k] for p in parts], axis=1) for k in parts[0][0]}
-            A, M, R, D = (np.concatenate([p[i] for p in parts], axis=1) for i in range(1, 5))
-            del parts  # the maps, before their files go
+                dirs = list(pool.map(_teacher_play, [a] * n, [T] * n, shares, dirs))
+            Obs, A, M, R, D = _join_shares(dirs)
     G = discounted_returns(R, D, a.gamma)
     n = A.size  # T x slots
     flat = {k: v.reshape(n, *v.shape[2:]) for k, v in Obs.items()}
     return flat, A.reshape(n), M.reshape(n, -1), G.reshape(n).astype(np.float32)
+
+
+def _grown(v: np.ndarray, extra: np.ndarray) -> np.ndarray:
+    """``v`` with the rows of ``extra`` appended. In place where ``v`` is all of an array
+    that owns its buffer, or a contiguous view of all of one (``np.load``'s arrays are):
+    that buffer is resized (``ndarray.resize``; for GBs the C library remaps the pages
+    instead of copying them), so the teacher's data is not held twice while a DAgger round
+    joins it. ``v`` and any other view of that buffer are invalid afterwards: use only the
+    array returned. Otherwise a new array (``np.concatenate``)."""
+    root = v
+    while isinstance(root.base, np.ndarray):
+        root = root.base
+    if (root.base is None and root.flags.owndata and root.flags.c_contiguous
+            and v.flags.c_contiguous and root.size == v.size and root.dtype == v.dtype
+            and v.dtype == extra.dtype and root.ctypes.data == v.ctypes.data):
+        n, row = len(v), v.shape[1:]
+        root.resize(((n + len(extra)) * math.prod(row),), refcheck=False)
+        out = root.reshape(n + len(extra), *row)
+        out[n:] = extra
+        return out
+    return np.concatenate([v, extra])
 
 
 _SHARE = ("actions", "masks", "rewards", "ends")
@@ -449,11 +467,25 @@ def _save_share(out: str, Obs: dict[str, np.ndarray], *arrays: np.ndarray) -> st
     return out
 
 
-def _load_share(out: str) -> tuple:
-    """:func:`_save_share`'s files, memory-mapped: (Obs, actions, masks, rewards, ends)."""
-    names = sorted(f for f in os.listdir(out) if f.startswith("obs."))
-    Obs = {f[4:-4]: np.load(os.path.join(out, f), mmap_mode="r") for f in names}
-    return (Obs, *(np.load(os.path.join(out, f"{n}.npy"), mmap_mode="r") for n in _SHARE))
+def _join_shares(dirs: list[str]) -> tuple:
+    """:func:`_save_share`'s folders joined along the slot axis (axis 1), in their order:
+    (Obs, actions, masks, rewards, ends). Each file is memory-mapped and copied into the
+    joined array, then unmapped, one at a time: the shares' pages are never all mapped
+    beside the joined arrays."""
+    def join(name: str) -> np.ndarray:
+        parts = [np.load(os.path.join(d, name), mmap_mode="r") for d in dirs]  # nothing read
+        out = np.empty((parts[0].shape[0], sum(p.shape[1] for p in parts), *parts[0].shape[2:]),
+                       dtype=parts[0].dtype)
+        start = 0
+        for i in range(len(parts)):
+            share, parts[i] = parts[i], None
+            out[:, start : start + share.shape[1]] = share
+            start += share.shape[1]
+            del share  # unmapped
+        return out
+
+    names = sorted(f for f in os.listdir(dirs[0]) if f.startswith("obs."))
+    return ({f[4:-4]: join(f) for f in names}, *(join(f"{n}.npy") for n in _SHARE))
 
 
 def _teacher_play(a: Args, T: int, streams: list[int], out: str | None = None):
@@ -621,8 +653,8 @@ def behaviour_clone(model, a: Args, log=None) -> dict[str, Any]:
         if log is not None:
             log(f"DAgger round {r + 1}/{a.dagger_rounds}: {len(new[1])} teacher samples from "
                 "the clone's states")
-        data = ({k: np.concatenate([v, new[0][k]]) for k, v in data[0].items()},
-                *(np.concatenate([x, y]) for x, y in zip(data[1:], new[1:], strict=True)))
+        data = ({k: _grown(v, new[0][k]) for k, v in data[0].items()},
+                *(_grown(x, y) for x, y in zip(data[1:], new[1:], strict=True)))
         stats = {**_fit_to_teacher(model, a, data, a.dagger_epochs,
                                    a.dagger_learning_rate or a.bc_learning_rate, rng, log,
                                    f"DAgger round {r + 1}"),
