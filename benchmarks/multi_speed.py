@@ -120,6 +120,17 @@ def sb3_rate(steps: int, n_teams: int, n_sonars: int, seed: int = 0, threads=Non
     return steps * venv.num_envs / (time.perf_counter() - start)
 
 
+def play_rate(e, policy, steps: int, seed: int = 0) -> float:
+    """Team steps per second of ``policy`` playing the parallel env ``e`` (resets included)."""
+    obs, _ = e.reset(seed=seed)
+    start = time.perf_counter()
+    for _ in range(steps):
+        obs, *_ = e.step(policy.act(obs, None))
+        if not e.agents:
+            obs, _ = e.reset()
+    return steps / (time.perf_counter() - start)
+
+
 def policy_rate(steps: int, threads=None, pool: bool = False, seed: int = 0) -> float:
     """Team steps per second of the shipped 4-sonar PPO policy on the parallel env (its
     observation options, resets included): through ``PPOPolicy.act`` or, with ``pool``,
@@ -140,13 +151,7 @@ def policy_rate(steps: int, threads=None, pool: bool = False, seed: int = 0) -> 
     if pool:  # the same code path without the one-thread guard
         agents.ppo.one_thread = contextlib.nullcontext
     try:
-        obs, _ = e.reset(seed=seed)
-        start = time.perf_counter()
-        for _ in range(steps):
-            obs, *_ = e.step(policy.act(obs, None))
-            if not e.agents:
-                obs, _ = e.reset()
-        return steps / (time.perf_counter() - start)
+        return play_rate(e, policy, steps, seed)
     finally:
         torch.set_num_threads(before)
         agents.ppo.one_thread = guard
@@ -158,14 +163,7 @@ def planner_rate(steps: int, threads=None, seed: int = 0) -> float:
     from agents import make_policy
 
     e = parallel_env(n_sonars=4, threads=threads)
-    policy = make_policy("planner", env=e)
-    obs, _ = e.reset(seed=seed)
-    start = time.perf_counter()
-    for _ in range(steps):
-        obs, *_ = e.step(policy.act(obs, None))
-        if not e.agents:
-            obs, _ = e.reset()
-    return steps / (time.perf_counter() - start)
+    return play_rate(e, make_policy("planner", env=e), steps, seed)
 
 
 def main() -> None:
