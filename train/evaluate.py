@@ -327,18 +327,19 @@ def _mean(x: np.ndarray) -> float:
     return float(np.mean(x)) if len(x) else math.nan
 
 
+def _restricted(r: EpisodeRecords, window_s: float) -> np.ndarray:
+    """Each episode's time to detection censored at ``window_s`` (tau when undetected)."""
+    return np.where(r.detected, np.minimum(r.time_to_detect_s, window_s), window_s)
+
+
 def _paired(r: EpisodeRecords, ref: EpisodeRecords, window_s: float, ci, tag: str,
             names: tuple[str, str]) -> tuple[list[float], list[float]]:
     """Paired differences of ``r`` against ``ref`` on the same episodes: success and
     restricted mean time, each [estimate, lo, hi]; ``tag`` keys their bootstrap seeds."""
     if not np.array_equal(ref.seeds, r.seeds):
         raise ValueError(f"policy {names[0]!r} played other episodes than {names[1]!r}")
-
-    def restricted(x: EpisodeRecords) -> np.ndarray:
-        return np.where(x.detected, np.minimum(x.time_to_detect_s, window_s), window_s)
-
     d = r.detected.astype(np.float64) - ref.detected.astype(np.float64)
-    dt = restricted(r) - restricted(ref)
+    dt = _restricted(r, window_s) - _restricted(ref, window_s)
     return ([_mean(d), *ci(d, f"paired-success{tag}")],
             [_mean(dt), *ci(dt, f"paired-rmst{tag}")])
 
@@ -364,7 +365,7 @@ def summarise(
 
         success = r.detected.astype(np.float64)
         ttd = r.time_to_detect_s[r.detected]
-        restricted = np.where(r.detected, np.minimum(r.time_to_detect_s, window_s), window_s)
+        restricted = _restricted(r, window_s)
         n_success = int(r.detected.sum())
         entry: dict[str, Any] = {
             "episodes": int(len(success)),
