@@ -326,6 +326,28 @@ def test_dagger_rolls_in_the_clone_and_labels_with_the_teacher_from_there(tmp_pa
         train(_args(tmp_path / "dagger-bad", dagger_rounds=1))
 
 
+def test_dagger_switch_from_draws_the_switch_in_the_episodes_end(tmp_path):
+    """--dagger-switch-from f: the switch steps are uniform in [f * horizon, horizon), on the
+    same seeds; f = 0 keeps the draws of before (u * horizon); a fraction outside [0, 1) is
+    refused, naming the field."""
+    import numpy as np
+
+    from train.ppo import dagger_starts
+
+    a0 = _args(tmp_path / "a", dagger_episodes=2000)
+    a5 = _args(tmp_path / "b", dagger_episodes=2000, dagger_switch_from=0.5)
+    seeds0, s0 = dagger_starts(a0, 1, 24)
+    seeds5, s5 = dagger_starts(a5, 1, 24)
+    assert seeds0 == seeds5
+    ss = np.random.SeedSequence([int(a0.seed), 0xDA66E, 1])
+    np.testing.assert_array_equal(s0, (np.random.default_rng(ss).random(2000) * 24).astype(int))
+    assert s0.min() == 0 and s0.max() == 23
+    assert s5.min() == 12 and s5.max() == 23 and set(np.unique(s5)) == set(range(12, 24))
+    for bad in (1.0, -0.1, float("nan")):
+        with pytest.raises(ValueError, match="dagger_switch_from"):
+            train(_args(tmp_path / "bad", dagger_switch_from=bad))
+
+
 def test_teacher_agreement_script_counts_the_networks_own_moves(run, tmp_path):
     """scripts/teacher_agreement.py: a network agrees with its own moves everywhere and with
     any other move nowhere; a cache sample of the wrong size is refused."""

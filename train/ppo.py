@@ -160,13 +160,19 @@ class Args:
     dagger_rounds: int = 0
     """DAgger after behaviour cloning (needs --bc-steps): rounds of data aggregation. In
     each, the clone plays --dagger-episodes new training episodes up to a switch step drawn
-    uniformly over the episode, the teacher takes over from the state the clone left (the
-    planner replans from it) and plays to the end; its steps join the data and the clone
-    is fitted again for --dagger-epochs (train.ppo.dagger_rollouts). 0: none."""
+    uniformly over the episode (or its end: --dagger-switch-from), the teacher takes over
+    from the state the clone left (the planner replans from it) and plays to the end; its
+    steps join the data and the clone is fitted again for --dagger-epochs
+    (train.ppo.dagger_rollouts). 0: none."""
     dagger_episodes: int = 256
     """Episodes (teams when K > 1) of each DAgger round, played a.num_envs at a time."""
     dagger_epochs: int = 10
     """Passes over the whole data after each DAgger round."""
+    dagger_switch_from: float = 0.0
+    """Earliest DAgger switch step, as a fraction of the horizon: the switch is drawn
+    uniformly from [dagger_switch_from * horizon, horizon). 0: over the whole episode; 0.5:
+    the second half only, where the clone's moves generalise worst and the teacher's
+    samples are rarest (the episodes that reach it have not found the target yet)."""
     dagger_learning_rate: float = 0.0
     """Adam learning rate of each DAgger round's fit (where --bc-schedule starts); 0: the
     same as --bc-learning-rate. A lower one refits the clone without first undoing part
@@ -229,6 +235,9 @@ def check_args(a: Args) -> None:
     if not 1 <= a.bc_workers <= a.num_envs:
         raise ValueError(f"bc_workers={a.bc_workers!r}: expected an integer in [1, num_envs="
                          f"{a.num_envs}] (each worker plays at least one stream)")
+    if not (isinstance(a.dagger_switch_from, (int, float)) and 0 <= a.dagger_switch_from < 1):
+        raise ValueError(f"dagger_switch_from={a.dagger_switch_from!r} is outside the allowed "
+                         "range [0, 1) (a fraction of the horizon)")
     for name in ("dagger_rounds", "dagger_episodes", "dagger_epochs"):
         if getattr(a, name) < (0 if name == "dagger_rounds" else 1):
             raise ValueError(f"{name}={getattr(a, name)!r}: expected an integer >= "
@@ -562,12 +571,14 @@ DAGGER_SEED_TAG = 0xDA66E
 
 def dagger_starts(a: Args, round_: int, horizon: int) -> tuple[list[int], np.ndarray]:
     """The seeds (training range, a stream of their own per round) and the switch steps
-    (uniform in [0, horizon)) of the ``a.dagger_episodes`` episodes of DAgger round
-    ``round_``."""
+    (uniform in [f * horizon, horizon), f = ``a.dagger_switch_from``) of the
+    ``a.dagger_episodes`` episodes of DAgger round ``round_``."""
     ss = np.random.SeedSequence([int(a.seed), DAGGER_SEED_TAG, int(round_)])
     base = TRAIN_SEED_BASE + int(ss.generate_state(1)[0] & 0x7FFFFFFF)
     u = np.random.default_rng(ss).random(a.dagger_episodes)
-    return [base + i for i in range(a.dagger_episodes)], (u * horizon).astype(np.int64)
+    f = float(a.dagger_switch_from)  # f = 0 gives u * horizon to the bit, as before
+    return ([base + i for i in range(a.dagger_episodes)],
+            np.minimum(f * horizon + u * (1.0 - f) * horizon, horizon - 1).astype(np.int64))
 
 
 def dagger_rollouts(net, a: Args, round_: int) -> tuple[dict[str, np.ndarray], np.ndarray,
@@ -576,10 +587,11 @@ def dagger_rollouts(net, a: Args, round_: int) -> tuple[dict[str, np.ndarray], n
     episode of each of ``a.dagger_episodes`` new training streams (a stream of their own per
     round), ``a.num_envs`` at a time. In each, ``net`` (a
     :class:`~agents.networks.SearchActorCritic`, deterministic) plays up to a switch step
-    drawn uniformly from [0, horizon); there the teacher ``a.bc_policy`` takes over (its
-    ``reset()``: a policy that keeps a plan, the planner, plans again from the state the
-    student left) and plays to the episode's end. The teacher's steps are the samples, as in
-    :func:`teacher_rollouts` (observations, actions, masks, discounted returns)."""
+    drawn uniformly from [``a.dagger_switch_from`` * horizon, horizon); there the teacher
+    ``a.bc_policy`` takes over (its ``reset()``: a policy that keeps a plan, the planner,
+    plans again from the state the student left) and plays to the episode's end. The
+    teacher's steps are the samples, as in :func:`teacher_rollouts` (observations, actions,
+    masks, discounted returns)."""
     import torch
 
     from agents import EnvSpec, make_policy
