@@ -343,6 +343,28 @@ def test_multi_sonar_evaluation(tmp_path):
     assert 2.0 < ratio < 3.5
 
 
+def test_workers_play_the_same_episodes_and_write_the_same_json(tmp_path, capsys):
+    """evaluate(workers=2) / --workers 2: the seeds shared among two processes, the same
+    records and the same JSON to the byte as one process, for one sonar (the vector env,
+    the shipped network and the planner among the policies) and for a team; a count below 1
+    is refused, naming the field."""
+    kw = dict(episodes=5, seed=4, overrides={"horizon_steps": 16})
+    for sonars, policies in ((1, ["greedy", "random", "planner", "ppo"]),
+                             (3, ["greedy", "planner"])):
+        one = evaluate("benchmark", policies, sonars=sonars, batch=2, **kw)
+        two = evaluate("benchmark", policies, sonars=sonars, batch=2, workers=2, **kw)
+        assert one.to_json() == two.to_json()
+        for name in one.records:
+            for f in EpisodeRecords.__dataclass_fields__:
+                np.testing.assert_array_equal(getattr(one.records[name], f),
+                                              getattr(two.records[name], f))
+    assert len(set(one.records["greedy"].steps.tolist())) > 1  # not all episodes alike
+    with pytest.raises(ValueError, match="workers=0"):
+        evaluate("benchmark", ["greedy"], episodes=2, workers=0)
+    assert main(["evaluate", "--episodes", "2", "--workers", "0", "--no-progress"]) == 2
+    assert "--workers" in capsys.readouterr().err
+
+
 def test_default_policies_leave_out_the_planner_where_it_cannot_play():
     from subsearch_env.scenario import load_scenario
     from train.evaluate import DEFAULT_POLICIES, default_policies

@@ -289,6 +289,49 @@ def _play_team(policy, seeds, scenario, sonars, env_kw, policy_kwargs, on_episod
     return rec
 
 
+def _play_share(policy: str, seeds: list[int], kwargs: dict[str, Any]) -> EpisodeRecords:
+    """:func:`play` in a worker process of ``evaluate(workers=...)``: one thread for numba
+    and torch, so that the workers share the cores instead of spinning against each other."""
+    import numba
+    import torch
+
+    torch.set_num_threads(1)
+    numba.set_num_threads(1)
+    return play(policy, seeds, **kwargs)
+
+
+def _joined(parts: Sequence[EpisodeRecords]) -> EpisodeRecords:
+    """Records of consecutive shares of the seeds, in that order, as one."""
+    return EpisodeRecords(**{f: np.concatenate([getattr(r, f) for r in parts])
+                             for f in EpisodeRecords.__dataclass_fields__})
+
+
+def _play_all(names, seeds, kwargs_of, workers: int, bar) -> dict[str, EpisodeRecords]:
+    """Every policy of ``names`` on ``seeds``: in this process, or with ``workers`` > 1 in
+    that many processes, each a contiguous share of the seeds (every episode is a function
+    of its seed alone, so the records are the same for any count)."""
+    if workers <= 1 or len(seeds) < 2:
+        records = {}
+        for name in names:
+            bar.set_postfix_str(name)
+            records[name] = play(name, seeds, **kwargs_of(name), on_episode=bar.update)
+        return records
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    shares = [[int(s) for s in part] for part in np.array_split(np.asarray(seeds), workers)
+              if len(part)]
+    # spawn: fresh interpreters, no copy of this process's torch and numba thread pools
+    with ProcessPoolExecutor(len(shares), mp_context=multiprocessing.get_context("spawn")) as pool:
+        jobs = {pool.submit(_play_share, name, share, kwargs_of(name)): (name, i)
+                for name in names for i, share in enumerate(shares)}
+        done: dict[tuple[str, int], EpisodeRecords] = {}
+        for job in as_completed(jobs):
+            done[jobs[job]] = job.result()
+            bar.update(len(shares[jobs[job][1]]))
+    return {name: _joined([done[name, i] for i in range(len(shares))]) for name in names}
+
+
 # ------------------------------------------------------------------------------ statistics
 def bootstrap_ci(x: np.ndarray, seed: int, confidence: float = 0.95) -> tuple[float, float]:
     """95% bootstrap CI of the mean of ``x`` (BCa; percentile if BCa is undefined); a
@@ -577,17 +620,23 @@ def evaluate(
     batch: int = 64,
     progress: bool = False,
     against: str | None = None,
+    workers: int = 1,
 ) -> Evaluation:
     """Play every policy (plus ``greedy``, the reference) on the same ``episodes`` seeded
     episodes and summarise (module docstring). ``policies``: None for
     :func:`default_policies`. ``policy_kwargs``: constructor arguments by policy name
     (e.g. ``{"greedy-discounted": {"discount": 0.9}}``). ``against``: one of the policies,
-    which every policy is also paired with (e.g. a shipped policy against new candidates)."""
+    which every policy is also paired with (e.g. a shipped policy against new candidates).
+    ``workers``: processes that play the episodes, each a contiguous share of them on one
+    thread (2 on a 2-core machine: about twice as fast); the results are the same to the
+    byte for any count."""
     from agents import POLICIES, is_policy_name
     from subsearch_env.gym_env import CORE_OPTIONS
     from subsearch_env.scenario import Scenario, load_scenario
 
     check_run(episodes, sonars)
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers={workers!r} is outside the allowed range [1, inf)")
     scenario_fields = {k: v for k, v in (overrides or {}).items() if k not in CORE_OPTIONS}
     scn = load_scenario(scenario, **scenario_fields)
     if policies is None:
@@ -606,23 +655,14 @@ def evaluate(
     seeds = episode_seeds(seed, int(episodes))
     from tqdm.auto import tqdm
 
-    records: dict[str, EpisodeRecords] = {}
+    def kwargs_of(name: str) -> dict[str, Any]:
+        return dict(scenario=scenario, sonars=int(sonars), action_mode=action_mode,
+                    travel_cost=travel_cost, overrides=overrides,
+                    policy_kwargs=policy_kwargs.get(name, {}), batch=batch)
+
     with tqdm(total=len(names) * len(seeds), disable=not progress, unit="ep",
               desc="evaluate", dynamic_ncols=True) as bar:
-        for name in names:
-            bar.set_postfix_str(name)
-            records[name] = play(
-                name,
-                seeds,
-                scenario=scenario,
-                sonars=int(sonars),
-                action_mode=action_mode,
-                travel_cost=travel_cost,
-                overrides=overrides,
-                policy_kwargs=policy_kwargs.get(name, {}),
-                batch=batch,
-                on_episode=bar.update,
-            )
+        records = _play_all(names, seeds, kwargs_of, workers, bar)
     window = scn.horizon_s - scn.t0_s
     curve_times = np.linspace(0.0, window, scn.horizon_steps + 1)
     summary = summarise(records, window, seed, curve_times, against)
@@ -724,6 +764,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="one of --policies that every policy is also paired with (a column "
                    "of paired differences beside greedy's), e.g. the shipped ppo against "
                    "ppo:PATH candidates")
+    p.add_argument("--workers", type=positive_int, default=1, metavar="N",
+                   help="processes that play the episodes, one thread each (2 on a 2-core "
+                   "machine: about twice as fast); the same results for any N (default: "
+                   "%(default)s)")
     p.add_argument("--json", type=Path, metavar="FILE.json", help="write the results here")
     p.add_argument("--markdown", type=Path, metavar="FILE.md",
                    help="write the table here (default with --json: FILE.md)")
@@ -755,6 +799,7 @@ def run(args: argparse.Namespace) -> int:
         batch=args.batch,
         progress=args.progress,
         against=args.against,
+        workers=args.workers,
     )
     written = result.write(args.json, markdown, plot)
     print(result.markdown(), end="")
