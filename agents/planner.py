@@ -45,7 +45,12 @@ from scipy.ndimage import gaussian_filter1d
 from .base import EnvSpec, SearchPolicy, TeamView, env_core
 from .oracle import move_destinations
 
-__all__ = ["PlannerPolicy", "beam_path", "path_value"]
+__all__ = ["PLANNER_VERSION", "PlannerPolicy", "beam_path", "path_value"]
+
+PLANNER_VERSION = 2
+"""Bumped whenever the plans can change: 1, the numpy beam step; 2, the compiled one
+(session 11), which can rank paths of values equal to 1e-16 the other way. Cached teacher
+data (``subsearch train --bc-data``) records it and is refused by another version."""
 
 SIGMAS = (1.0, 3.0, 9.0)
 

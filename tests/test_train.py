@@ -173,7 +173,7 @@ def test_shipped_policy_loads_and_acts(weights):
     assert np.isfinite(float(next(iter(net.parameters())).detach().sum()))
 
 
-def test_behaviour_cloning_warm_start_imitates_greedy(tmp_path):
+def test_behaviour_cloning_warm_start_imitates_greedy(tmp_path, monkeypatch):
     """--bc-steps: the policy is fitted to greedy before PPO (which then runs as usual)."""
     from train.ppo import teacher_rollouts
 
@@ -210,6 +210,15 @@ def test_behaviour_cloning_warm_start_imitates_greedy(tmp_path):
     with pytest.raises(ValueError, match="bc_data"):
         teacher_data(_args(tmp_path / "bc-c", bc_steps=64, bc_data=str(cache),
                            bc_policy="greedy-discounted", set=SHORT))
+    # the planner's data records the planner's version: another version's cache is refused
+    import agents.planner
+    from train.ppo import _teacher_key
+
+    plan = _args(tmp_path / "bc-p", bc_steps=64, bc_policy="planner", set=SHORT)
+    assert _teacher_key(plan)["planner_version"] == agents.planner.PLANNER_VERSION
+    assert "planner_version" not in _teacher_key(small)
+    monkeypatch.setattr(agents.planner, "PLANNER_VERSION", agents.planner.PLANNER_VERSION + 1)
+    assert _teacher_key(plan)["planner_version"] == agents.planner.PLANNER_VERSION
     # the warm start is validated before PPO, for the record; the best is from PPO
     assert res.validation[0]["num_timesteps"] == 0
     assert json.loads((res.out / "best.json").read_text())["num_timesteps"] > 0

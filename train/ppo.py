@@ -537,10 +537,16 @@ def _teacher_play(a: Args, T: int, streams: list[int], out: str | None = None):
 
 
 def _teacher_key(a: Args) -> dict[str, Any]:
-    """What the teacher's data depends on (a cache written for other settings is refused)."""
+    """What the teacher's data depends on (a cache written for other settings is refused),
+    and for the planner its version (:data:`agents.planner.PLANNER_VERSION`)."""
     keys = ("scenario", "set", "sonars", "reward_mode", "seed", "num_envs", "gamma",
             "bc_steps", "bc_policy")
-    return {k: getattr(a, k) for k in keys}
+    key = {k: getattr(a, k) for k in keys}
+    if a.bc_policy == "planner":
+        from agents.planner import PLANNER_VERSION
+
+        key["planner_version"] = PLANNER_VERSION
+    return key
 
 
 def teacher_data(a: Args):
