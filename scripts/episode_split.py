@@ -102,6 +102,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="comma list of policies (among --policies) to pair --policy with, "
                    "one Δ column each")
     p.add_argument("--ppo-path", default=None)
+    p.add_argument("--workers", type=int, default=1,
+                   help="processes that play the episodes (subsearch evaluate --workers)")
     p.add_argument("--out", type=Path, default=None, help="write the Markdown table here")
     p.add_argument("--csv", type=Path, default=None, help="write per-episode rows here")
     a = p.parse_args(argv)
@@ -112,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--policy/--against {missing} must be among --policies {names}")
     kw = {"ppo": {"path": a.ppo_path}} if a.ppo_path else {}
     ev = evaluate(a.scenario, names, episodes=a.episodes, seed=a.seed, sonars=a.sonars,
-                  policy_kwargs=kw, progress=True)
+                  policy_kwargs=kw, progress=True, workers=a.workers)
     seeds = episode_seeds(a.seed, a.episodes)
     f = episode_facts(seeds, a.scenario)
     text = (f"Episodes {a.episodes} of `subsearch evaluate --seed {a.seed} --sonars "
