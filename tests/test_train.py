@@ -214,11 +214,15 @@ def test_behaviour_cloning_warm_start_imitates_greedy(tmp_path, monkeypatch):
     import agents.planner
     from train.ppo import _teacher_key
 
-    plan = _args(tmp_path / "bc-p", bc_steps=64, bc_policy="planner", set=SHORT)
+    plan = _args(tmp_path / "bc-p", bc_steps=64, bc_policy="planner", set=SHORT,
+                 bc_data=str(tmp_path / "planner.npz"))
     assert _teacher_key(plan)["planner_version"] == agents.planner.PLANNER_VERSION
     assert "planner_version" not in _teacher_key(small)
+    teacher_data(plan)  # written by this version, read back by it
+    teacher_data(plan)
     monkeypatch.setattr(agents.planner, "PLANNER_VERSION", agents.planner.PLANNER_VERSION + 1)
-    assert _teacher_key(plan)["planner_version"] == agents.planner.PLANNER_VERSION
+    with pytest.raises(ValueError, match="planner_version"):
+        teacher_data(plan)
     # the warm start is validated before PPO, for the record; the best is from PPO
     assert res.validation[0]["num_timesteps"] == 0
     assert json.loads((res.out / "best.json").read_text())["num_timesteps"] > 0

@@ -292,11 +292,9 @@ def _play_team(policy, seeds, scenario, sonars, env_kw, policy_kwargs, on_episod
 def _play_share(policy: str, seeds: list[int], kwargs: dict[str, Any]) -> EpisodeRecords:
     """:func:`play` in a worker process of ``evaluate(workers=...)``: one thread for numba
     and torch, so that the workers share the cores instead of spinning against each other."""
-    import numba
-    import torch
+    from train.ppo import use_threads
 
-    torch.set_num_threads(1)
-    numba.set_num_threads(1)
+    use_threads(1)
     return play(policy, seeds, **kwargs)
 
 
