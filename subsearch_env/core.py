@@ -69,6 +69,19 @@ def check_count(name: str, value: object, lo: int, hi: int) -> int:
     return int(value)
 
 
+def check_forecast_steps(value: object, horizon: int) -> int | tuple[int, ...]:
+    """``forecast_steps``: one k in [0, horizon] (0: no forecast), or a non-empty, strictly
+    increasing sequence of k in [1, horizon] (a tuple of ints, one map each)."""
+    if isinstance(value, (list, tuple)):
+        ks = tuple(check_count(f"forecast_steps[{i}]", k, 1, horizon)
+                   for i, k in enumerate(value))
+        if not ks or any(np.diff(ks) <= 0):
+            raise ValueError(f"forecast_steps={value!r}: a sequence must be non-empty and "
+                             f"strictly increasing, each k in [1, {horizon}]")
+        return ks
+    return check_count("forecast_steps", value, 0, horizon)
+
+
 class SearchCore:
     """B environments, each with K sonars searching for T hidden targets.
 
@@ -83,7 +96,8 @@ class SearchCore:
         reward_mode: ``"sparse"`` (the detection event) or ``"expected"`` (its probability).
         travel_cost: in ``cell`` mode, charge the transit time at platform speed.
         forecast_steps: k > 0 adds the belief k search intervals ahead under no detection
-            (:meth:`forecast_belief`, the searchers' own model) to the observation.
+            (:meth:`forecast_belief`, the searchers' own model) to the observation; a
+            strictly increasing sequence of such k (e.g. ``(4, 8, 16)``) adds one map for each.
         threads: most threads the kernels use (None: :mod:`subsearch_env.threads`'s default).
     """
 
@@ -98,7 +112,7 @@ class SearchCore:
         action_mode: str = "move",
         reward_mode: str = "sparse",
         travel_cost: bool = True,
-        forecast_steps: int = 0,
+        forecast_steps: int | tuple[int, ...] = 0,
         threads: int | None = None,
     ) -> None:
         _choice("action_mode", action_mode, ACTION_MODES)
@@ -118,7 +132,14 @@ class SearchCore:
         self.n_cells = C = self.nx * self.ny
         self.n_actions = len(MOVES) if action_mode == "move" else C
         self.horizon = H = s.horizon_steps
-        self.forecast_steps = check_count("forecast_steps", forecast_steps, 0, H)
+        self.forecast_steps = check_forecast_steps(forecast_steps, H)
+        self.forecast_horizons: tuple[int, ...] = (
+            self.forecast_steps if isinstance(self.forecast_steps, tuple)
+            else (self.forecast_steps,) * bool(self.forecast_steps))
+        """The k of each forecast map (empty: no ``forecast`` observation)."""
+        self.forecast_shape: tuple[int, ...] = (
+            (len(self.forecast_horizons), C) if isinstance(self.forecast_steps, tuple) else (C,))
+        """One environment's ``forecast`` observation: (C,) for one k, (n, C) for n of them."""
         self._setup_platforms(equipment)
         self._setup_moves()
 
@@ -397,12 +418,18 @@ class SearchCore:
         return self._obs32.reshape(self.n_envs, self.n_cells)
 
     def forecast_belief(self) -> np.ndarray:
-        """(B, C) float64: where the belief will be ``forecast_steps`` intervals ahead if no
-        look finds the target in between, by the searchers' own model (never the true
-        target): a copy of each particle cloud drifted on by the drift model (each filter's
-        weights kept), or the ring prior of that time times the survival map relaxed as it
-        will be (Poisson). Each row sums to one minus its chance of being off the grid."""
-        k = self.forecast_steps
+        """(B, C) float64, or (B, n, C) for n horizons (``forecast_steps`` a sequence): where
+        the belief will be k intervals ahead, for each k of :attr:`forecast_horizons`
+        (:meth:`forecast_at`). Each map of a sequence is the one ``forecast_steps=k`` gives."""
+        maps = [self.forecast_at(k) for k in self.forecast_horizons]
+        return np.stack(maps, axis=1) if isinstance(self.forecast_steps, tuple) else maps[0]
+
+    def forecast_at(self, k: int) -> np.ndarray:
+        """(B, C) float64: where the belief will be ``k`` intervals ahead if no look finds
+        the target in between, by the searchers' own model (never the true target): a copy
+        of each particle cloud drifted on by the drift model (each filter's weights kept), or
+        the ring prior of that time times the survival map relaxed as it will be (Poisson).
+        Each row sums to one minus its chance of being off the grid."""
         s = self.scenario
         if self.particle:  # a copy of every cloud, drifted on (a noisy drift: fixed draws)
             cloud = self.pf.state.copy()
@@ -430,8 +457,8 @@ class SearchCore:
         return out.belief
 
     def observed_forecast(self) -> np.ndarray:
-        """(B, C) float32 :meth:`forecast_belief`, a fresh array (the observation's
-        ``forecast`` channel)."""
+        """(B, C) or (B, n, C) float32 :meth:`forecast_belief`, a fresh array (the
+        observation's ``forecast`` channel)."""
         return self.forecast_belief().astype(np.float32)
 
     def observed_outside(self) -> np.ndarray:

@@ -133,7 +133,9 @@ class SubSearchEnv(gym.Env):
     with ``forecast_steps=k > 0``: where the belief will be after k more search intervals
     without a detection, by the searcher's own model (a copy of the filter's particles
     drifted on by the drift model; the Poisson belief's ring prior of that time times its
-    relaxed survival map), never the true target. ``time`` tells the time left.
+    relaxed survival map), never the true target. With a strictly increasing sequence of
+    n such k (``forecast_steps=(4, 8, 16)``) it is (n, nx*ny), one map per k, each the map
+    ``forecast_steps=k`` alone gives. ``time`` tells the time left.
 
     ``belief`` is indexed by the flat cell label N_g = ix + nx * iy (eq 1), the same labels
     as ``cell`` actions; ``belief.reshape(ny, nx)[iy, ix]`` is cell (ix, iy), rows from the
@@ -177,6 +179,7 @@ class SubSearchEnv(gym.Env):
     | `reward_mode`  | `"sparse"`    | `"sparse"` or `"expected"`                           |
     | `travel_cost`  | `True`        | charge transit time in `cell` mode                   |
     | `forecast_steps` | `0`         | k > 0 adds the `forecast` observation, k steps ahead |
+    |                |               | (a sequence of k: one map each, shape (n, nx*ny))    |
     | `equipment`    | scenario's    | catalog key of the sonar's platform (list of one)    |
     | `render_mode`  | `None`        | `"rgb_array"` or `"human"`                           |
     | `threads`      | `None`        | most threads of the kernels (`SUBSEARCH_THREADS`)    |

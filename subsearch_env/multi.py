@@ -111,8 +111,8 @@ class TeamObserver:
             "outside": outside,
         }
         if c.forecast_steps:
-            forecast = np.empty((B, K, c.n_cells), dtype=np.float32)
-            forecast[:] = c.observed_forecast()[:, None, :]
+            forecast = np.empty((B, K, *c.forecast_shape), dtype=np.float32)
+            forecast[:] = c.observed_forecast()[:, None]
             obs["forecast"] = forecast
         if self.target_channels:
             per = np.empty((B, K, c.n_targets, c.n_cells), dtype=np.float32)
@@ -219,7 +219,8 @@ class MultiSonarEnv(ParallelEnv):
     | `position`      | (K, 2)     | 0   | 1   | cell centres (x/width, y/height), own first    |
     | `time`          | (1,)       | 0   | 1   | fraction of the search window elapsed          |
     | `outside`       | (1,)       | 0   | 1   | belief's probability the target is off the grid|
-    | `forecast`      | (nx*ny,)   | 0   | 1   | belief k steps ahead, no detection (optional)  |
+    | `forecast`      | (nx*ny,)   | 0   | 1   | belief k steps ahead, no detection (optional;  |
+    |                 |            |     |     | (n, nx*ny) for a sequence of n k)              |
     | `target_belief` | (T, nx*ny) | 0   | 1   | each target's belief, 0 once found (optional)  |
     | `agent`         | (K,)       | 0   | 1   | one-hot of the agent's own index (optional)    |
     | `last_move`     | (K, 2)     | 1-nx| nx-1| each sonar's last step in cells, own first     |

@@ -20,7 +20,8 @@ def observation_space(core: SearchCore, n_positions: int | None = None) -> space
     ``outside``: the belief's probability that the target is off the grid (``belief``
     sums to 1 - outside); with the core's ``forecast_steps`` k > 0, ``forecast``: (ny * nx,)
     the belief k search intervals ahead if no look finds the target in between
-    (:meth:`~subsearch_env.core.SearchCore.forecast_belief`).
+    (:meth:`~subsearch_env.core.SearchCore.forecast_belief`); with a sequence of n such k,
+    (n, ny * nx), one map per k.
     """
     shape = (2,) if n_positions is None else (n_positions, 2)
     keys = {
@@ -30,7 +31,7 @@ def observation_space(core: SearchCore, n_positions: int | None = None) -> space
         "outside": spaces.Box(0.0, 1.0, (1,), np.float32),
     }
     if core.forecast_steps:
-        keys["forecast"] = spaces.Box(0.0, 1.0, (core.n_cells,), np.float32)
+        keys["forecast"] = spaces.Box(0.0, 1.0, core.forecast_shape, np.float32)
     return spaces.Dict(keys)
 
 
