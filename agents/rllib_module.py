@@ -60,17 +60,33 @@ def network_settings(observation_space, action_space, model_config: dict[str, An
 class SearchPPOModule(TorchRLModule, ValueFunctionAPI):
     """Actor-critic ``RLModule`` over :class:`agents.networks.SearchActorCritic` (module
     docstring). Outputs the categorical logits as ``action_dist_inputs``; in training, the
-    shared features as ``embeddings`` so that the value head does not recompute them."""
+    shared features as ``embeddings`` so that the value head does not recompute them (one
+    row per sample, also for a dihedral network's 8 frames)."""
 
     def setup(self) -> None:
         self.settings = network_settings(
             self.observation_space, self.action_space, dict(self.model_config or {})
         )
-        if self.settings.symmetries != "none":  # its 8 frames would be 8x the embeddings' rows
-            raise ValueError(f"network symmetries={self.settings.symmetries!r}: the RLlib "
-                             "module runs one frame ('none'); train a dihedral network with "
-                             "the SB3 backend")
         self.net = SearchActorCritic(self.settings)
+        self.views = len(self.net.features_extractor.net.views)  # 0: no symmetries
+
+    # ------------------------------------------------- embeddings, one row per sample
+    # A dihedral network's features have V rows per sample (its V frames, frame-major); the
+    # heads average over them. RLlib slices embeddings by sample, so each sample's V rows
+    # travel as one row of V times the width, and are unfolded back for the value head.
+    def _fold(self, features: torch.Tensor) -> torch.Tensor:
+        if not self.views:
+            return features
+        v = self.views
+        return features.reshape(v, -1, features.shape[-1]).transpose(0, 1).reshape(
+            features.shape[0] // v, -1)
+
+    def _unfold(self, embeddings: torch.Tensor) -> torch.Tensor:
+        if not self.views:
+            return embeddings
+        v = self.views
+        n = embeddings.shape[0]
+        return embeddings.reshape(n, v, -1).transpose(0, 1).reshape(v * n, -1)
 
     # ---------------------------------------------------------------- forward passes
     def _features(self, batch: dict[str, Any]) -> torch.Tensor:
@@ -86,11 +102,10 @@ class SearchPPOModule(TorchRLModule, ValueFunctionAPI):
         features = self._features(batch)
         return {
             Columns.ACTION_DIST_INPUTS: self._logits(features),
-            Columns.EMBEDDINGS: features,
+            Columns.EMBEDDINGS: self._fold(features),
         }
 
     def compute_values(self, batch: dict[str, Any], embeddings: Any | None = None
                        ) -> torch.Tensor:
-        if embeddings is None:
-            embeddings = self._features(batch)
-        return self.net.value_net(self.net.mlp_extractor.value_net(embeddings)).squeeze(-1)
+        features = self._features(batch) if embeddings is None else self._unfold(embeddings)
+        return self.net.value_net(self.net.mlp_extractor.value_net(features)).squeeze(-1)

@@ -80,8 +80,10 @@ def test_evaluate_cli_rejects_unknown_prefix(capsys):
 
 # ----------------------------------------------------------------------- the module
 @needs_ray
-@pytest.mark.parametrize("sonars", [1, 2])
-def test_module_takes_the_dict_observation_and_is_the_shared_network(sonars):
+@pytest.mark.parametrize("sonars, network", [
+    (1, {"crop": 9}), (2, {"crop": 9}), (2, {"crop": 9, "symmetries": "dihedral"})])
+def test_module_takes_the_dict_observation_and_is_the_shared_network(sonars, network):
+    """Also a dihedral network (8 frames a sample): its embeddings keep one row a sample."""
     import torch
     from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
@@ -89,23 +91,27 @@ def test_module_takes_the_dict_observation_and_is_the_shared_network(sonars):
     from agents.rllib_module import SearchPPOModule
     from subsearch_env import SubSearchEnv, parallel_env
 
+    # three different observations (a fold that mixed samples up would show)
     if sonars == 1:
         env = SubSearchEnv()
         obs_space, act_space = env.observation_space, env.action_space
-        obs, _ = env.reset(seed=0)
+        seen = [env.reset(seed=0)[0]] + [env.step(a)[0] for a in (1, 3)]
     else:
         env = parallel_env(n_sonars=2)
         obs_space, act_space = env.observation_space("sonar_0"), env.action_space("sonar_0")
-        obs = env.reset(seed=0)[0]["sonar_1"]
+        seen = [env.reset(seed=0)[0]["sonar_1"]] + [
+            env.step({"sonar_0": a, "sonar_1": a + 1})[0]["sonar_1"] for a in (1, 3)]
     core = env.unwrapped.core
     module = RLModuleSpec(
         module_class=SearchPPOModule, observation_space=obs_space, action_space=act_space,
-        model_config={"nx": core.nx, "ny": core.ny, "network": {"crop": 9}},
+        model_config={"nx": core.nx, "ny": core.ny, "network": network},
     ).build()
     assert module.settings.n_positions == sonars and module.settings.crop == 9
-    batch = {"obs": {k: torch.as_tensor(np.stack([v, v, v])) for k, v in obs.items()}}
+    assert module.settings.symmetries == network.get("symmetries", "none")
+    batch = {"obs": {k: torch.as_tensor(np.stack([o[k] for o in seen])) for k in seen[0]}}
     out = module.forward_train(batch)
     assert out["action_dist_inputs"].shape == (3, act_space.n)
+    assert out["embeddings"].shape[0] == 3
     values = module.compute_values(batch, out["embeddings"])
     assert values.shape == (3,)
     torch.testing.assert_close(values, module.compute_values(batch))
@@ -115,6 +121,7 @@ def test_module_takes_the_dict_observation_and_is_the_shared_network(sonars):
     logits, value = plain(batch["obs"])
     torch.testing.assert_close(logits, module.forward_inference(batch)["action_dist_inputs"])
     torch.testing.assert_close(value, values)
+    assert len(set(values.tolist())) == 3
 
 
 # ----------------------------------------------------------------------- PPO on local Ray
@@ -168,4 +175,20 @@ def test_multi_sonar_one_iteration_resume_and_score(local_ray, tmp_path):
     name = f"rllib:{tmp_path / 'checkpoint'}"
     result = evaluate("benchmark", ["greedy", name], episodes=2, seed=0, sonars=2)
     assert result.summary[name]["episodes"] == 2
+    assert result.records[name].steps.min() >= 1
+
+
+@needs_ray
+def test_a_dihedral_network_trains_and_plays(local_ray, tmp_path):
+    """--net symmetries=dihedral: the 8-frame network trains one PPO iteration (its
+    embeddings one row a sample) and its checkpoint plays in the harness."""
+    from train.evaluate import evaluate
+    from train.rllib_ppo import Args, train
+
+    args = Args(sonars=2, run_dir=tmp_path, network={"crop": 9, "symmetries": "dihedral"},
+                **TINY)
+    out = train(args)
+    assert out["iterations"] == 1 and out["env_steps"] >= 128
+    name = f"rllib:{tmp_path / 'checkpoint'}"
+    result = evaluate("benchmark", [name], episodes=1, seed=0, sonars=2)
     assert result.records[name].steps.min() >= 1
