@@ -52,6 +52,7 @@ import numpy as np
 from scipy import stats
 
 from .grid import Grid
+from .kernels import cell_sums
 
 __all__ = [
     "EMPTY_POLICIES",
@@ -656,11 +657,7 @@ def weighted_histogram(
     if w.size != batch * n:
         raise ValueError(f"weights must have shape {(batch, n) if batched else (n,)}")
     w = w.reshape(batch, n)
-    lab = grid.label(p3[..., 0], p3[..., 1])
-    m = grid.n_cells + 1
-    flat = np.where(lab < 0, grid.n_cells, lab) + m * np.arange(batch)[:, None]
-    h = np.bincount(flat.reshape(-1), weights=w.reshape(-1), minlength=batch * m)
-    h = h.reshape(batch, m)
+    h = cell_sums(p3, w, float(grid.cell_size_m), grid.nx, grid.ny)  # (batch, C + 1), compiled
     hist = h[:, :-1].reshape(batch, grid.ny, grid.nx)
     outside = h[:, -1]
     return (hist, outside) if batched else (hist[0], float(outside[0]))

@@ -432,7 +432,7 @@ class SearchCore:
         Each row sums to one minus its chance of being off the grid."""
         s = self.scenario
         if self.particle:  # a copy of every cloud, drifted on (a noisy drift: fixed draws)
-            cloud = self.pf.state.copy()
+            cloud = self.pf.state.copy(share_constants=True)  # only advanced, then dropped
             self.drift._run(cloud, self.drift.substeps(k * s.step_s), np.random.default_rng(0))
             hist, _ = weighted_histogram(
                 self.grid, cloud.position.reshape(self.pf.batch_size, self.n_particles, 3),

@@ -78,6 +78,8 @@ _TINY = 1e-300
 # ---------------------------------------------------------------------------------------
 _VEC_FIELDS = {"position": 3, "velocity": 3, "perturbation": 2, "current": 2}
 _SCALAR_FIELDS = ("mass", "volume", "added_mass_coefficient", "drag_area", "time_s")
+_CONSTANT_FIELDS = ("current", "mass", "volume", "added_mass_coefficient", "drag_area")
+"""The per-particle constants: read by the drift, never written (``DriftModel._run``)."""
 
 
 @dataclass
@@ -158,9 +160,16 @@ class DriftState:
     def _fields(self) -> dict[str, np.ndarray]:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
-    def copy(self) -> DriftState:
-        """A deep copy."""
-        return DriftState(**{k: v.copy() for k, v in self._fields().items()})
+    def copy(self, share_constants: bool = False) -> DriftState:
+        """A deep copy (the arrays already have the constructor's layout, so no second
+        coercing copy). ``share_constants``: the per-particle constants (current, mass,
+        volume, added-mass coefficient, drag area), which advancing a state never writes,
+        are shared with this state rather than copied: a cheaper copy to advance and throw
+        away (a forecast), not to edit."""
+        state = object.__new__(DriftState)
+        for k, v in self._fields().items():
+            setattr(state, k, v if share_constants and k in _CONSTANT_FIELDS else v.copy())
+        return state
 
     def take(self, idx: np.ndarray | slice | Sequence[int]) -> DriftState:
         """A new state of the particles ``idx`` (integer indices, boolean mask or slice)."""

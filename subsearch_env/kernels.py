@@ -195,6 +195,21 @@ def _label(x, y, cell_size, nx, ny):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
+def cell_sums(pos, w, cell_size, nx, ny):  # pragma: no cover
+    """(B, nx * ny + 1): the weights ``w`` (B, n) of the points ``pos`` (B, n, d >= 2, in m)
+    summed per cell label (:func:`_label`), the last column off the grid. Each sum runs in
+    point order, as ``np.bincount`` adds its weights: the same sums to the bit."""
+    B, n = w.shape
+    C = nx * ny
+    out = np.zeros((B, C + 1))
+    for b in range(B):
+        for j in range(n):
+            c = _label(pos[b, j, 0], pos[b, j, 1], cell_size, nx, ny)
+            out[b, C if c < 0 else c] += w[b, j]
+    return out
+
+
+@njit(cache=True, nogil=True)
 def reset_state(envs, starts, st, ep):  # pragma: no cover
     """The state ``st`` (:class:`~subsearch_env.types.SearchState`) of new episodes of
     ``envs`` at t0: every sonar in the cell of its episode's start ``starts[i]`` (clipped to

@@ -429,6 +429,31 @@ def test_weighted_histogram_matches_loop():
     np.testing.assert_allclose(outb, [ref_out, 2 * ref_out])
 
 
+def test_weighted_histogram_is_bincount_to_the_bit():
+    """The compiled sums are ``np.bincount``'s over the eq-1 labels, bit for bit: points on
+    the far edges (last column/row), off the grid, NaN, batched, strided views."""
+    g = Grid(7, 5, 13.0)
+    rng = np.random.default_rng(8)
+    pos = rng.uniform(-10, 101, size=(3, 4000, 3))
+    pos[0, :4, :2] = [[91.0, 65.0], [0.0, 0.0], [np.nan, 3.0], [91.0 + 1e-9, 1.0]]
+    w = rng.random((3, 4000)) * 10.0 ** rng.integers(-8, 3, size=(3, 4000))
+
+    def reference(p, wt):
+        lab = g.label(p[..., 0], p[..., 1])
+        m = g.n_cells + 1
+        flat = np.where(lab < 0, g.n_cells, lab) + m * np.arange(p.shape[0])[:, None]
+        h = np.bincount(flat.reshape(-1), weights=wt.reshape(-1), minlength=p.shape[0] * m)
+        h = h.reshape(p.shape[0], m)
+        return h[:, :-1].reshape(-1, g.ny, g.nx), h[:, -1]
+
+    for p, wt in ((pos, w), (pos[:, ::3], w[:, ::3])):
+        h, out = weighted_histogram(g, p, wt)
+        ref_h, ref_out = reference(p, wt)
+        assert np.array_equal(h, ref_h) and np.array_equal(out, ref_out)
+    assert weighted_histogram(g, pos[0], w[0])[1] == reference(pos[:1], w[:1])[1][0]
+    assert weighted_histogram(g, pos[0, :4])[1] == 2.0  # NaN and the point past the edge
+
+
 def mc_tolerance(weights: np.ndarray, n_support: int) -> float:
     """TV tolerance of a weighted empirical histogram against its target distribution.
 

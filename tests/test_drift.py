@@ -509,3 +509,24 @@ def test_put_blocks_is_put_of_the_blocks_indices():
         np.testing.assert_array_equal(v, getattr(ref, name), err_msg=name)
     with pytest.raises(ValueError, match="expected 3 blocks"):
         st.put_blocks(np.array([0, 1, 2]), other, 100)
+
+
+def test_a_copy_that_shares_the_constants_advances_as_a_deep_copy():
+    """``copy(share_constants=True)``: the arrays the drift writes are new, the constants the
+    same objects; advancing it gives the deep copy's bits and leaves the original as it was."""
+    from subsearch_env.drift import DriftState
+
+    model, st = _mixed_state()
+    before = st.copy()
+    deep, light = st.copy(), st.copy(share_constants=True)
+    for name in ("current", "mass", "volume", "added_mass_coefficient", "drag_area"):
+        assert getattr(light, name) is getattr(st, name)
+        assert getattr(deep, name) is not getattr(st, name)
+    for name in ("position", "velocity", "perturbation", "resting", "time_s"):
+        assert not np.shares_memory(getattr(light, name), getattr(st, name))
+    for s in (deep, light):
+        model.advance(s, 3600.0, np.random.default_rng(4), dt_s=900.0)
+    for f in dataclasses.fields(DriftState):
+        np.testing.assert_array_equal(getattr(light, f.name), getattr(deep, f.name))
+        np.testing.assert_array_equal(getattr(st, f.name), getattr(before, f.name))
+    assert not np.array_equal(light.position, st.position)
