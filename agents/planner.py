@@ -13,7 +13,10 @@ model to the end of each step i (cells c_j(i)), a path of cells s(1..H) succeeds
 probability ``sum_j w_j (1 - prod_i (1 - q [c_j(i) = s(i)]))``: exact for this cloud,
 stationary or drifting, any q. Looks by several sonars multiply in the same way, so K sonars
 are planned one after another, sonar k on the weights the paths of sonars 0..k-1 leave
-(sequential, a heuristic for the joint plan).
+(sequential, a heuristic for the joint plan). With ``rounds`` R > 0, R rounds of coordinate
+descent follow: each sonar in turn is planned again on the weights all the others' paths
+leave, and its new path kept if the team's value rises (session 13: +1.2 [+0.1, +2.3] pp of
+success with R = 2 on 1,000 episodes of seed 777, K = 4, at three beam searches a sonar).
 
 The search. A beam of ``width`` partial paths, expanded by the 9 moves each step (a move
 off the grid stays) and kept by value plus a look-ahead ``alpha * q * potential``, the
@@ -185,12 +188,14 @@ class PlannerPolicy(SearchPolicy):
         width: paths kept in the beam (>= 1).
         per_cell: most paths kept that end in one cell (>= 1).
         alpha: weight of the look-ahead that orders the beam (>= 0).
+        rounds: rounds of coordinate descent on the team's plan after the sequential one
+            (>= 0; module docstring); no effect with one sonar.
     """
 
     needs_env = True
 
     def __init__(self, spec: EnvSpec, env: Any = None, index: int = 0, width: int = 64,
-                 per_cell: int = 4, alpha: float = 0.1) -> None:
+                 per_cell: int = 4, alpha: float = 0.1, rounds: int = 0) -> None:
         super().__init__(spec)
         self.core, index = env_core(env, index, "policy 'planner' reads the belief's "
                                     "particle cloud")
@@ -203,12 +208,13 @@ class PlannerPolicy(SearchPolicy):
         if self.core.n_targets != 1:
             raise ValueError(f"policy 'planner' plans for one target, not "
                              f"n_targets={self.core.n_targets}")
-        for name, v, lo in (("width", width, 1), ("per_cell", per_cell, 1)):
+        for name, v, lo in (("width", width, 1), ("per_cell", per_cell, 1), ("rounds", rounds, 0)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
                 raise ValueError(f"{name}={v!r} is outside the allowed range [{lo}, inf)")
         if not (isinstance(alpha, (int, float)) and np.isfinite(alpha) and alpha >= 0):
             raise ValueError(f"alpha={alpha!r} is outside the allowed range [0, inf)")
         self.index, self.width, self.per_cell, self.alpha = int(index), width, per_cell, alpha
+        self.rounds = int(rounds)
         self._dest = move_destinations(spec.nx, spec.ny)
         self._seed = 0
         self._moves: np.ndarray | None = None
@@ -240,21 +246,45 @@ class PlannerPolicy(SearchPolicy):
             cells[i] = np.where(lab < 0, self.spec.n_cells, lab)
         return cells, weights
 
+    def _sweep(self, left: np.ndarray, cells: np.ndarray, here: int, moves: np.ndarray,
+               q: float) -> None:
+        """``left`` (N,) times (1 - q) for every look of the path ``moves`` from ``here``."""
+        pos = here
+        for i in range(len(moves)):
+            pos = int(self._dest[pos, moves[i]])
+            left[cells[i] == pos] *= 1.0 - q
+
+    def _left(self, w: np.ndarray, cells: np.ndarray, here: np.ndarray, moves: np.ndarray,
+              skip: int = -1) -> np.ndarray:
+        """The weight the paths of every sonar but ``skip`` leave, in sonar order."""
+        left = w.copy()
+        for k in range(len(here)):
+            if k != skip:
+                self._sweep(left, cells, int(here[k]), moves[k], float(self.spec.q[k]))
+        return left
+
+    def _best_path(self, cells: np.ndarray, left: np.ndarray, here: int, k: int) -> np.ndarray:
+        return beam_path(cells, left, here, self._dest, (self.spec.ny, self.spec.nx),
+                         float(self.spec.q[k]), self.width, self.per_cell, self.alpha)[0]
+
     def _plan_team(self, here: np.ndarray, steps: int) -> np.ndarray:
         cells, w = self.forecast_cells(steps)
         K = len(here)
         moves = np.zeros((K, steps), dtype=np.int64)
         left = w.copy()
         for k in range(K):  # sonar k on the weight the others' paths leave
-            q = float(self.spec.q[k])
-            moves[k], _ = beam_path(cells, left, int(here[k]), self._dest,
-                                    (self.spec.ny, self.spec.nx), q, self.width,
-                                    self.per_cell, self.alpha)
-            pos = int(here[k])
-            for i in range(steps):
-                pos = int(self._dest[pos, moves[k, i]])
-                left[cells[i] == pos] *= 1.0 - q
-        self.planned_value = float(w.sum() - left.sum())
+            moves[k] = self._best_path(cells, left, int(here[k]), k)
+            self._sweep(left, cells, int(here[k]), moves[k], float(self.spec.q[k]))
+        value = float(w.sum() - left.sum())
+        for _ in range(self.rounds if K > 1 else 0):  # coordinate descent (module docstring)
+            for k in range(K):
+                trial = moves.copy()
+                trial[k] = self._best_path(cells, self._left(w, cells, here, moves, skip=k),
+                                           int(here[k]), k)
+                v = float(w.sum() - self._left(w, cells, here, trial).sum())
+                if v > value:
+                    moves, value = trial, v
+        self.planned_value = value
         return moves
 
     def plan(self, view: TeamView) -> np.ndarray:

@@ -136,7 +136,8 @@ def test_needs_the_particle_model_and_the_env():
     cells = SubSearchEnv(scenario="benchmark", action_mode="cell")
     with pytest.raises(ValueError, match="action_mode='move'"):
         make_policy("planner", env=cells)
-    for bad in ({"width": 0}, {"per_cell": 1.5}, {"alpha": -1.0}, {"alpha": float("nan")}):
+    for bad in ({"width": 0}, {"per_cell": 1.5}, {"alpha": -1.0}, {"alpha": float("nan")},
+                {"rounds": -1}, {"rounds": 1.0}, {"rounds": True}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             make_policy("planner", env=env, **bad)
 
@@ -157,3 +158,36 @@ def test_plays_the_same_episodes_in_any_batch_and_team():
     venv = SubSearchVectorEnv(2, scenario="benchmark")
     with pytest.raises(ValueError, match="index"):
         make_policy("planner", env=venv, index=2)
+
+
+def test_rounds_of_coordinate_descent_never_lower_the_team_plan():
+    """``rounds``: on the same cloud, each round's team plan is worth at least the one before
+    (a change is kept only if the joint value rises), the value is the cloud's mass the K
+    paths sweep, and on some of these starts it rises."""
+    gains = []
+    for seed in range(6):
+        env = parallel_env(n_sonars=3, scenario="benchmark")
+        obs, _ = env.reset(seed=seed)
+        values = []
+        for rounds in (0, 1, 2):
+            pl = make_policy("planner", env=env, rounds=rounds)
+            pl.reset(seed=7)
+            pl.act(obs, {})
+            values.append(pl.planned_value)
+            core = env.unwrapped.core
+            cells, w = pl.forecast_cells(pl._moves.shape[1])
+            left = pl._left(w, cells, core.sonar_cell[0], pl._moves)
+            assert pl.planned_value == pytest.approx(w.sum() - left.sum(), abs=1e-12)
+        assert values[0] <= values[1] <= values[2]
+        gains.append(values[2] - values[0])
+    assert max(gains) > 1e-6
+    # one sonar: nothing to coordinate, the same plan
+    env = SubSearchEnv(scenario="benchmark")
+    obs, info = env.reset(seed=2)
+    plans = []
+    for rounds in (0, 2):
+        pl = make_policy("planner", env=env, rounds=rounds)
+        pl.reset(seed=1)
+        pl.act(obs, info)
+        plans.append(pl._moves.copy())
+    assert np.array_equal(plans[0], plans[1])

@@ -667,3 +667,33 @@ def test_dagger_join_grows_the_teacher_data_in_place_only_when_safe(tmp_path):
     ints = np.arange(6).reshape(3, 2)
     out = _grown(ints, np.ones((1, 2)))
     assert out.dtype == np.float64 and root(out) is not ints
+
+
+def test_bc_planner_rounds_reach_the_team_planner_and_the_cache_key(tmp_path, monkeypatch):
+    """--bc-planner-rounds N: every team planner the teacher play builds gets rounds=N; the
+    cache key records it (and the default's key is the one of before); a bad count, or
+    rounds without the planner, is refused by name."""
+    import agents
+    from train.ppo import _teacher_key, teacher_rollouts
+
+    built = []
+    real = agents.make_policy
+
+    def spy(name, *args, **kw):
+        policy = real(name, *args, **kw)
+        built.append((name, getattr(policy, "rounds", None)))
+        return policy
+
+    monkeypatch.setattr(agents, "make_policy", spy)
+    a = _args(tmp_path / "r", sonars=2, num_envs=2, bc_policy="planner", bc_planner_rounds=1)
+    obs, actions, masks, _ = teacher_rollouts(a, 32)
+    assert built and all(b == ("planner", 1) for b in built)
+    assert masks[np.arange(len(actions)), actions].all()
+    assert _teacher_key(a)["bc_planner_rounds"] == 1
+    assert "bc_planner_rounds" not in _teacher_key(_args(tmp_path / "d", bc_policy="planner"))
+    for bad, match in ((-1, r"bc_planner_rounds=-1 is outside"), (True, "bc_planner_rounds"),
+                       (1.5, "bc_planner_rounds")):
+        with pytest.raises(ValueError, match=match):
+            train(_args(tmp_path / "bad", bc_policy="planner", bc_planner_rounds=bad))
+    with pytest.raises(ValueError, match="needs bc_policy='planner'"):
+        train(_args(tmp_path / "bad", bc_planner_rounds=2))

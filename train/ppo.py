@@ -132,6 +132,10 @@ class Args:
     greedy-discounted, planner (beam search on the belief's own particle cloud: it reads
     the env's model, never the target; agents.planner), or an IAMSAR pattern. Never the
     oracle."""
+    bc_planner_rounds: int = 0
+    """With --bc-policy planner and K > 1: rounds of coordinate descent on the team's plan
+    after the sequential one (each sonar replanned on what the others leave; agents.planner,
+    its ``rounds``); 0: the sequential plan, the planner's default."""
     bc_epochs: int = 8
     """Passes over the greedy data in the behaviour cloning stage."""
     bc_learning_rate: float = 1e-3
@@ -250,6 +254,12 @@ def check_args(a: Args) -> None:
                          "policies that see no hidden information)")
     if not 0.0 < a.gamma <= 1.0:
         raise ValueError(f"gamma={a.gamma!r}: expected a number in (0, 1]")
+    rounds = a.bc_planner_rounds
+    if isinstance(rounds, bool) or not isinstance(rounds, int) or rounds < 0:
+        raise ValueError(f"bc_planner_rounds={rounds!r} is outside the allowed range [0, inf)")
+    if rounds and a.bc_policy != "planner":
+        raise ValueError(f"bc_planner_rounds={rounds!r} needs bc_policy='planner', not "
+                         f"{a.bc_policy!r}")
 
 
 # ---------------------------------------------------------------------------------------
@@ -514,7 +524,8 @@ def _teacher_play(a: Args, T: int, streams: list[int], out: str | None = None):
     n_actions = mask.shape[1]
     spec = EnvSpec.of(env)
     teams = len(streams)
-    policies = [make_policy(a.bc_policy, env=env, spec=spec, index=b) for b in range(teams)]
+    policies = [make_policy(a.bc_policy, env=env, spec=spec, index=b, **teacher_kwargs(a))
+                for b in range(teams)]
     slots = teams * K
     Obs = {k: np.empty((T, *v.shape), dtype=np.float32) for k, v in obs.items()}
     A = np.empty((T, slots), dtype=np.int64)
@@ -536,6 +547,11 @@ def _teacher_play(a: Args, T: int, streams: list[int], out: str | None = None):
     return Obs, A, M, R, D
 
 
+def teacher_kwargs(a: Args) -> dict[str, Any]:
+    """The teacher's own settings beyond its name (``make_policy``'s kwargs)."""
+    return {"rounds": a.bc_planner_rounds} if a.bc_planner_rounds else {}
+
+
 def _teacher_key(a: Args) -> dict[str, Any]:
     """What the teacher's data depends on (a cache written for other settings is refused),
     and for the planner its version (:data:`agents.planner.PLANNER_VERSION`)."""
@@ -546,6 +562,8 @@ def _teacher_key(a: Args) -> dict[str, Any]:
         from agents.planner import PLANNER_VERSION
 
         key["planner_version"] = PLANNER_VERSION
+    if a.bc_planner_rounds:  # (absent for the default: older caches keep their key)
+        key["bc_planner_rounds"] = a.bc_planner_rounds
     return key
 
 
@@ -614,7 +632,8 @@ def dagger_rollouts(net, a: Args, round_: int) -> tuple[dict[str, np.ndarray], n
         if switches is None:
             switches = dagger_starts(a, round_, spec.horizon_steps)[1]
         switch = switches[first : first + n]
-        teachers = [make_policy(a.bc_policy, env=env, spec=spec, index=b) for b in range(n)]
+        teachers = [make_policy(a.bc_policy, env=env, spec=spec, index=b, **teacher_kwargs(a))
+                    for b in range(n)]
         live = np.ones(n, dtype=bool)
         rows: list[tuple] = []
         t = 0
