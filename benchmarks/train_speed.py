@@ -70,7 +70,6 @@ def main() -> None:
         given = json.loads(card.read_text(encoding="utf-8"))["training"]["args"]
         known = {f.name for f in dataclasses.fields(Args)}
         a, what = Args(**{k: v for k, v in given.items() if k in known}), f"the PPO stage of {card}"
-        a.threads = args.threads
     ppo_kw = dict(n_steps=a.n_steps, batch_size=a.batch_size, n_epochs=a.n_epochs,
                   gamma=a.gamma, device="cpu", verbose=0)
 
