@@ -417,30 +417,42 @@ class SearchCore:
         self._obs32_given = True
         return self._obs32.reshape(self.n_envs, self.n_cells)
 
-    def forecast_belief(self) -> np.ndarray:
+    def forecast_belief(self, envs: np.ndarray | None = None) -> np.ndarray:
         """(B, C) float64, or (B, n, C) for n horizons (``forecast_steps`` a sequence): where
         the belief will be k intervals ahead, for each k of :attr:`forecast_horizons`
-        (:meth:`forecast_at`). Each map of a sequence is the one ``forecast_steps=k`` gives."""
-        maps = [self.forecast_at(k) for k in self.forecast_horizons]
+        (:meth:`forecast_at`). Each map of a sequence is the one ``forecast_steps=k`` gives.
+        ``envs``: the rows of those environments only (the same values)."""
+        maps = [self.forecast_at(k, envs) for k in self.forecast_horizons]
         return np.stack(maps, axis=1) if isinstance(self.forecast_steps, tuple) else maps[0]
 
-    def forecast_at(self, k: int) -> np.ndarray:
+    def forecast_at(self, k: int, envs: np.ndarray | None = None) -> np.ndarray:
         """(B, C) float64: where the belief will be ``k`` intervals ahead if no look finds
         the target in between, by the searchers' own model (never the true target): a copy
         of each particle cloud drifted on by the drift model (each filter's weights kept), or
         the ring prior of that time times the survival map relaxed as it will be (Poisson).
-        Each row sums to one minus its chance of being off the grid."""
+        Each row sums to one minus its chance of being off the grid.
+
+        ``envs`` (indices): the rows of those environments only, equal to the bit to those
+        rows of the whole batch's maps (each environment's map depends on its own state
+        only); a particle belief then drifts only their clouds."""
         s = self.scenario
-        if self.particle:  # a copy of every cloud, drifted on (a noisy drift: fixed draws)
-            cloud = self.pf.state.copy(share_constants=True)  # only advanced, then dropped
+        if self.particle:  # a copy of the clouds, drifted on (a noisy drift: fixed draws)
+            filters = None if envs is None else (
+                np.asarray(envs, dtype=np.int64)[:, None] * self.n_targets
+                + np.arange(self.n_targets)).ravel()
+            cloud, rows = self._forecast_cloud(filters)
             self.drift._run(cloud, self.drift.substeps(k * s.step_s), np.random.default_rng(0))
-            hist, _ = weighted_histogram(
-                self.grid, cloud.position.reshape(self.pf.batch_size, self.n_particles, 3),
-                self.pf._w)
+            pos = cloud.position.reshape(-1, self.n_particles, 3)
+            w = self.pf._w
+            if filters is not None:
+                pos, w = pos[rows], w[filters]
+            hist, _ = weighted_histogram(self.grid, pos, w)
             out = hist.reshape(-1, self.n_cells)
             if self.n_targets == 1:
                 return out
-            return self._mean_over_alive(out.reshape(self.n_envs, self.n_targets, -1))
+            return self._mean_over_alive(out.reshape(-1, self.n_targets, self.n_cells), envs)
+        if envs is not None:  # (a cheap map: the whole batch's rows)
+            return self.forecast_at(k)[np.asarray(envs, dtype=np.int64)]
         prior = self._poisson_inputs(self.time_s + k * s.step_s)
         if self.fixed_time:  # the rows k steps on (the kernel clips at the horizon)
             prior = prior._replace(pmf_index=self.steps + k, centre_index=self.steps + k)
@@ -456,10 +468,28 @@ class SearchCore:
         kernels.poisson_step(*prior, self._no_look, self._no_look_factor, *out)
         return out.belief
 
-    def observed_forecast(self) -> np.ndarray:
+    def _forecast_cloud(self, filters: np.ndarray | None):
+        """The cloud a forecast advances (the constants shared: it is only advanced, then
+        dropped) and, for ``filters``, the filters' rows in it. With a drift that draws no
+        noise, the filters' particles alone. With a noisy one, every particle, the others
+        set resting (the kernel skips them): the noise is drawn for the whole batch as
+        always, so each particle gets the draws it gets in a forecast of every cloud."""
+        state = self.pf.state
+        if filters is None:
+            return state.copy(share_constants=True), None
+        N = self.n_particles
+        if self.drift.draws_noise:
+            cloud = state.copy(share_constants=True)
+            cloud.resting = np.ones_like(state.resting)
+            rest = cloud.resting.reshape(-1, N)
+            rest[filters] = state.resting.reshape(-1, N)[filters]
+            return cloud, filters
+        return state.take((filters[:, None] * N + np.arange(N)).ravel()), np.arange(len(filters))
+
+    def observed_forecast(self, envs: np.ndarray | None = None) -> np.ndarray:
         """(B, C) or (B, n, C) float32 :meth:`forecast_belief`, a fresh array (the
-        observation's ``forecast`` channel)."""
-        return self.forecast_belief().astype(np.float32)
+        observation's ``forecast`` channel); ``envs``: the rows of those environments."""
+        return self.forecast_belief(envs).astype(np.float32)
 
     def observed_outside(self) -> np.ndarray:
         """(B, 1) float32, a fresh array: the belief's probability that the target (any
@@ -498,10 +528,11 @@ class SearchCore:
         if self._combined is not None:
             self._combine()
 
-    def _mean_over_alive(self, per_target: np.ndarray) -> np.ndarray:
+    def _mean_over_alive(self, per_target: np.ndarray,
+                         envs: np.ndarray | None = None) -> np.ndarray:
         """(B, ...) the mean of (B, T, ...) per-target values over each env's undetected
-        targets (0 where every target was found)."""
-        alive = ~self.found
+        targets (0 where every target was found); ``envs``: values of those envs only."""
+        alive = ~self.found if envs is None else ~self.found[np.asarray(envs, dtype=np.int64)]
         weights = alive.reshape(alive.shape + (1,) * (per_target.ndim - 2))
         n = np.maximum(alive.sum(axis=1), 1).reshape((-1,) + (1,) * (per_target.ndim - 2))
         return (per_target * weights).sum(axis=1) / n

@@ -475,6 +475,13 @@ class DriftModel:
                     f"{getattr(self.scenario, name)!r}: build a DriftModel for that ocean"
                 )
 
+    @property
+    def draws_noise(self) -> bool:
+        """Whether advancing a state draws random numbers (an OU perturbation or a
+        diffusion): otherwise each particle's path depends on its own state alone."""
+        sc = self.scenario
+        return sc.perturbation_correlation_s > 0.0 or sc.diffusivity_m2s > 0.0
+
     # ------------------------------------------------------------------------------------
     def substeps(self, duration_s: float, dt_s: float | None = None) -> list[float]:
         """The sub-step lengths covering ``duration_s``: dt, ..., dt, remainder (0 < r <= dt)."""

@@ -95,7 +95,10 @@ class TeamObserver:
             np.float32
         )
 
-    def __call__(self) -> dict[str, np.ndarray]:
+    def __call__(self, final: dict[str, np.ndarray] | None = None,
+                 restarted: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """``final``: the observation just before the teams ``restarted`` were reset; the
+        other teams' forecasts are taken from it (nothing of theirs changed)."""
         c = self.core
         B, K = c.n_envs, c.n_sonars
         belief = np.empty((B, K, c.n_cells), dtype=np.float32)
@@ -111,8 +114,12 @@ class TeamObserver:
             "outside": outside,
         }
         if c.forecast_steps:
-            forecast = np.empty((B, K, *c.forecast_shape), dtype=np.float32)
-            forecast[:] = c.observed_forecast()[:, None]
+            if final is None or len(restarted) == B:
+                forecast = np.empty((B, K, *c.forecast_shape), dtype=np.float32)
+                forecast[:] = c.observed_forecast()[:, None]
+            else:
+                forecast = final["forecast"].copy()
+                forecast[restarted] = c.observed_forecast(restarted)[:, None]
             obs["forecast"] = forecast
         if self.target_channels:
             per = np.empty((B, K, c.n_targets, c.n_cells), dtype=np.float32)

@@ -143,6 +143,7 @@ class ParameterSharingVecEnv(VecEnv):
         done = terminated | truncated
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         ended = np.flatnonzero(done)
+        final = None
         if len(ended):
             final = self._observe()
             for b in ended:
@@ -153,7 +154,7 @@ class ParameterSharingVecEnv(VecEnv):
                     info["TimeLimit.truncated"] = time_limit
                     infos[b * K + k] = info
             c.reset(ended)
-        obs = self._flat(self._observe())
+        obs = self._flat(self._observe(final, ended))
         return obs, rewards.ravel().astype(np.float32), np.repeat(done, K), infos
 
     def action_masks(self) -> np.ndarray:

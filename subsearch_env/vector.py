@@ -96,7 +96,11 @@ class SubSearchVectorEnv(gym.vector.VectorEnv):
         self._seeded = False
 
     # ---------------------------------------------------------------- helpers
-    def _obs(self) -> dict[str, np.ndarray]:
+    def _obs(self, final: dict[str, np.ndarray] | None = None,
+             restarted: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """The batch's observation. ``final``: the observation just before the envs
+        ``restarted`` were reset, whose forecast rows of the other envs are still theirs
+        (nothing of those envs changed), so only the restarted envs' forecasts are made."""
         c = self.core
         obs = {
             "belief": c.observed_belief(),
@@ -105,7 +109,11 @@ class SubSearchVectorEnv(gym.vector.VectorEnv):
             "outside": c.observed_outside(),
         }
         if c.forecast_steps:
-            obs["forecast"] = c.observed_forecast()
+            if final is None or len(restarted) == self.num_envs:
+                obs["forecast"] = c.observed_forecast()
+            else:
+                obs["forecast"] = final["forecast"].copy()
+                obs["forecast"][restarted] = c.observed_forecast(restarted)
         return obs
 
     def _infos(self) -> dict[str, Any]:
@@ -155,6 +163,7 @@ class SubSearchVectorEnv(gym.vector.VectorEnv):
             terminated[restart] = False
             truncated[restart] = False
         done = terminated | truncated
+        final_obs = None
         if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
             final_obs, final_info = self._obs(), self._infos()
             self._reset_envs(np.flatnonzero(done))
@@ -164,7 +173,7 @@ class SubSearchVectorEnv(gym.vector.VectorEnv):
         else:
             infos = self._infos()
         self._done = done
-        return self._obs(), rewards, terminated, truncated, infos
+        return self._obs(final_obs, np.flatnonzero(done)), rewards, terminated, truncated, infos
 
     def render(self):
         if self.render_mode is None:
