@@ -697,3 +697,42 @@ def test_bc_planner_rounds_reach_the_team_planner_and_the_cache_key(tmp_path, mo
             train(_args(tmp_path / "bad", bc_policy="planner", bc_planner_rounds=bad))
     with pytest.raises(ValueError, match="needs bc_policy='planner'"):
         train(_args(tmp_path / "bad", bc_planner_rounds=2))
+
+
+def test_pending_moves_probe_features_and_turn_play(tmp_path):
+    """scripts/pending_moves_probe.py: sonar k's row holds the one-hot moves of sonars j < k
+    only; a clone that decides sonar by sonar plays the team env to the end of every episode;
+    a network that never reads ``pending`` plays the same moves either way; rows that are not
+    teams in index order are refused."""
+    import importlib.util
+
+    from train.ppo import teacher_rollouts
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "pending_moves_probe.py"
+    spec = importlib.util.spec_from_file_location("pending_moves_probe", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    f = script.pending_features(np.array([[3, 7, 1], [0, 8, 2]]))
+    assert f.shape == (6, 27)
+    assert not f[[0, 3]].any()  # sonar 0 sees nothing
+    assert np.flatnonzero(f[1]).tolist() == [3] and np.flatnonzero(f[2]).tolist() == [3, 16]
+    assert np.flatnonzero(f[5]).tolist() == [0, 17]
+
+    a = _args(tmp_path / "p", sonars=3, num_envs=2, set=SHORT + ["agent_index=true"])
+    obs, actions, masks, _ = teacher_rollouts(a, 72)
+    plain = script.fit_clone(obs, actions, masks, script.clone_settings(obs, 16, False), 1,
+                             0, log=lambda s: None)
+    obs["pending"] = script.pending_features(actions.reshape(-1, 3))
+    turn_settings = script.clone_settings(obs, 16, True)
+    assert turn_settings.vector_keys[-1] == "pending"
+    assert turn_settings.vector_keys[:-1] == script.clone_settings(obs, 16, False).vector_keys
+    turns = script.fit_clone(obs, actions, masks, turn_settings, 1, 0, log=lambda s: None)
+    seeds = validation_seeds(0, 3)
+    assert script.play(turns, a, seeds, pending=True).shape == (3,)
+    np.testing.assert_array_equal(script.play(plain, a, seeds, pending=True),
+                                  script.play(plain, a, seeds))
+    np.savez(tmp_path / "d.npz", actions=actions[1:71], masks=masks[1:71],
+             **{f"obs/{k}": v[1:71] for k, v in obs.items() if k != "pending"})
+    (tmp_path / "args.json").write_text(json.dumps(dataclasses.asdict(a)))
+    with pytest.raises(ValueError, match="not teams of 3 sonars"):
+        script.main([str(tmp_path / "args.json"), str(tmp_path / "d.npz"), "--episodes", "2"])

@@ -1,0 +1,203 @@
+"""Does a team clone gain when each sonar sees the moves the sonars before it chose in the
+same step? The team planner plans its sonars in turn (sonar k on what sonars 0..k-1 leave);
+a clone whose sonars decide at once may lose the team's coordination there.
+
+    python scripts/pending_moves_probe.py runs/k4-v28/args.json k4-planner-bc-393k-f4.npz \\
+        --epochs 8 --width 256 --episodes 1000 --eval-seed 9 \\
+        --networks agents/pretrained/ppo-benchmark-k4.pt
+
+``ARGS`` is a K > 1 run's ``args.json`` (the env it trained on); ``DATA`` the ``--bc-data``
+cache of its teacher (sample i is step i // S of slot i % S, S = streams x sonars, so rows
+b K .. b K + K - 1 are one team's step, sonars in index order). Two clones are fitted on the
+same samples, from the same initial parameters' seed, identical but for one more vector key
+in the second, ``pending`` (K x 9): the one-hot move of each sonar j < k in sonar k's row,
+zero for the others (so sonar 0 sees none, sonar K - 1 all the others'). Each is a plain
+:class:`~agents.networks.SearchActorCritic` of one frame (``--width`` wide, a 15 x 15 local
+view), fitted by cross-entropy on the masked logits (Adam from 1e-3 on a cosine to 0,
+minibatches of 1,024, torch on 2 threads): the teacher's moves only, no value, no symmetries,
+no DAgger, no PPO. Both play the first episode of each of ``--episodes`` validation seeds of
+``--eval-seed`` (``train.ppo.validation_seeds``: never training episodes), deterministic and
+masked; the pending clone decides sonar by sonar, each seeing the moves already chosen.
+Printed: each clone's success rate and the paired difference [95% bootstrap CI], and for
+each of ``--networks`` (our own weights files) its success on the same episodes beside the
+plain clone's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's packages
+
+MOVES = 9
+
+
+def pending_features(team_actions: np.ndarray) -> np.ndarray:
+    """(S, K) actions of S team steps -> (S * K, K * 9) float32: row s K + k holds the one-hot
+    move of each sonar j < k of step s at [j * 9 + move], zeros elsewhere."""
+    S, K = team_actions.shape
+    out = np.zeros((S, K, K, MOVES), dtype=np.float32)
+    for k in range(1, K):
+        for j in range(k):
+            out[np.arange(S), k, j, team_actions[:, j]] = 1.0
+    return out.reshape(S * K, K * MOVES)
+
+
+def clone_settings(obs: dict[str, np.ndarray], width: int, pending: bool):
+    """One-frame network settings for the cached observations (+ ``pending``)."""
+    from agents.networks import NetworkSettings
+
+    C = obs["belief"].shape[-1]
+    n = int(round(math.sqrt(C)))
+    maps = [k for k in ("belief", "forecast") if k in obs]
+    vec = sorted(k for k in obs if k not in maps and k not in ("position", "pending"))
+    vec += ["pending"] if pending else []
+    K = obs["position"].shape[1]
+    dims = [K * MOVES if k == "pending" else int(np.prod(obs[k].shape[1:])) for k in vec]
+    return NetworkSettings(nx=n, ny=n, map_keys=tuple(maps), map_channels=(1,) * len(maps),
+                           vector_keys=tuple(vec), vector_dims=tuple(dims), n_positions=K,
+                           crop=15, features_dim=width, local_hidden=width,
+                           pi_hidden=(width, width // 2))
+
+
+def fit_clone(obs, actions, masks, settings, epochs: int, seed: int, log=print):
+    """The network of ``settings`` fitted to the teacher's moves (module docstring)."""
+    import torch
+    import torch.nn.functional as F
+
+    from agents.networks import SearchActorCritic
+
+    torch.manual_seed(seed)
+    net = SearchActorCritic(settings)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    rng = np.random.default_rng(seed)
+    n, batch = len(actions), 1024
+    per = -(-n // batch)
+    for epoch in range(epochs):
+        order, agree, t0 = rng.permutation(n), 0.0, time.perf_counter()
+        for b, start in enumerate(range(0, n, batch)):
+            for g in opt.param_groups:
+                done = (epoch * per + b) / (epochs * per)
+                g["lr"] = 1e-3 * 0.5 * (1.0 + math.cos(math.pi * done))
+            idx = np.sort(order[start:start + batch])
+            ob = {k: torch.as_tensor(v[idx]) for k, v in obs.items()
+                  if k in settings.map_keys + settings.vector_keys + ("position",)}
+            logits = net.logits(ob).masked_fill(~torch.as_tensor(masks[idx]), -1e9)
+            act = torch.as_tensor(actions[idx])
+            loss = F.cross_entropy(logits, act)
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), 0.5)
+            opt.step()
+            agree += float((logits.argmax(1) == act).sum())
+        log(f"  epoch {epoch + 1}/{epochs}: agreement {agree / n:.4f} "
+            f"({time.perf_counter() - t0:.0f} s)")
+    return net.eval()
+
+
+def team_moves(net, obs, mask, K: int, pending: bool) -> np.ndarray:
+    """(B K,) deterministic masked moves of a batch of teams (rows b K + k); with
+    ``pending``, sonar by sonar, each row seeing the moves chosen before it."""
+    import torch
+
+    from agents.ppo import observation_tensors
+
+    t = observation_tensors(obs, batch=True)
+    m = torch.as_tensor(np.asarray(mask, dtype=bool))
+    if not pending:
+        return net.act(t, m).numpy()
+    B = len(m) // K
+    out = np.zeros(B * K, dtype=np.int64)
+    chosen = np.zeros((B, K), dtype=np.int64)
+    for k in range(K):
+        rows = np.arange(B) * K + k
+        tk = {key: v[rows] for key, v in t.items()}
+        tk["pending"] = torch.as_tensor(pending_features(chosen)[k::K])  # only j < k are set
+        chosen[:, k] = out[rows] = net.act(tk, m[rows]).numpy()
+    return out
+
+
+def play(net, a, seeds: list[int], pending: bool = False) -> np.ndarray:
+    """(len(seeds),) bool: the first episode of each seed found the target."""
+    import torch
+
+    from train.ppo import batch_env
+
+    n, K = len(seeds), a.sonars
+    env, obs, mask, step = batch_env(a, seeds)
+    live, success = np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
+    with torch.no_grad():
+        while live.any():
+            obs, mask, _, done, det = step(team_moves(net, obs, mask, K, pending))
+            ended = live & done[::K]
+            success[ended] = det[::K][ended]
+            live &= ~done[::K]
+    env.close()
+    return success
+
+
+def paired(x: np.ndarray, y: np.ndarray) -> str:
+    from train.evaluate import bootstrap_ci
+
+    d = x.astype(float) - y.astype(float)
+    lo, hi = bootstrap_ci(d, seed=0)
+    return f"{100 * d.mean():+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] pp"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("args", help="a K > 1 run's args.json")
+    p.add_argument("data", help="its --bc-data cache (.npz)")
+    p.add_argument("--epochs", type=int, default=8)
+    p.add_argument("--width", type=int, default=256)
+    p.add_argument("--episodes", type=int, default=1000)
+    p.add_argument("--eval-seed", type=int, default=9)
+    p.add_argument("--seed", type=int, default=0, help="the clones' initial parameters")
+    p.add_argument("--networks", nargs="*", default=[], help="weights files to play too")
+    o = p.parse_args(argv)
+    import torch
+
+    from agents.ppo import load_network
+    from train.ppo import Args, validation_seeds
+
+    torch.set_num_threads(2)
+    card = json.loads(Path(o.args).read_text())
+    card.pop("out", None)
+    a = Args(**card)
+    if a.sonars < 2:
+        raise ValueError(f"sonars={a.sonars}: the probe needs a team run (sonars >= 2)")
+    d = np.load(o.data)
+    obs = {k[4:]: d[k] for k in d.files if k.startswith("obs/")}
+    actions, masks = d["actions"], d["masks"]
+    K = a.sonars
+    if len(actions) % K or not (obs["agent"].argmax(1) == np.arange(len(actions)) % K).all():
+        raise ValueError(f"{o.data}: rows are not teams of {K} sonars in index order")
+    seeds = validation_seeds(o.eval_seed, o.episodes)
+    success = {}
+    for name in ("plain", "pending"):
+        with_pending = name == "pending"
+        if with_pending:
+            obs["pending"] = pending_features(actions.reshape(-1, K))
+        print(f"{name} clone:", flush=True)
+        net = fit_clone(obs, actions, masks, clone_settings(obs, o.width, with_pending),
+                        o.epochs, o.seed, log=lambda s: print(s, flush=True))
+        success[name] = play(net, a, seeds, with_pending)
+        print(f"{name}: success {success[name].mean():.1%}", flush=True)
+    print(f"pending - plain: {paired(success['pending'], success['plain'])}")
+    for path in o.networks:
+        net, _ = load_network(path)
+        s = play(net.eval(), a, seeds)
+        print(f"{path}: success {s.mean():.1%}; minus the plain clone "
+              f"{paired(s, success['plain'])}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
