@@ -491,6 +491,18 @@ class SearchCore:
         observation's ``forecast`` channel); ``envs``: the rows of those environments."""
         return self.forecast_belief(envs).astype(np.float32)
 
+    def observed_forecast_after_reset(self, final: np.ndarray | None,
+                                      restarted: np.ndarray) -> np.ndarray:
+        """:meth:`observed_forecast` after the envs ``restarted`` were reset, given
+        ``final``, the one observed just before (None: none): the other envs' rows are
+        taken from it (nothing of theirs changed), so only the restarted envs' maps are
+        made. A fresh array."""
+        if final is None or len(restarted) == self.n_envs:
+            return self.observed_forecast()
+        out = final.copy()
+        out[restarted] = self.observed_forecast(restarted)
+        return out
+
     def observed_outside(self) -> np.ndarray:
         """(B, 1) float32, a fresh array: the belief's probability that the target (any
         undetected one, on average) is off the grid, the complement of the observed

@@ -114,12 +114,9 @@ class TeamObserver:
             "outside": outside,
         }
         if c.forecast_steps:
-            if final is None or len(restarted) == B:
-                forecast = np.empty((B, K, *c.forecast_shape), dtype=np.float32)
-                forecast[:] = c.observed_forecast()[:, None]
-            else:
-                forecast = final["forecast"].copy()
-                forecast[restarted] = c.observed_forecast(restarted)[:, None]
+            forecast = np.empty((B, K, *c.forecast_shape), dtype=np.float32)
+            forecast[:] = c.observed_forecast_after_reset(
+                None if final is None else final["forecast"][:, 0], restarted)[:, None]
             obs["forecast"] = forecast
         if self.target_channels:
             per = np.empty((B, K, c.n_targets, c.n_cells), dtype=np.float32)

@@ -109,11 +109,8 @@ class SubSearchVectorEnv(gym.vector.VectorEnv):
             "outside": c.observed_outside(),
         }
         if c.forecast_steps:
-            if final is None or len(restarted) == self.num_envs:
-                obs["forecast"] = c.observed_forecast()
-            else:
-                obs["forecast"] = final["forecast"].copy()
-                obs["forecast"][restarted] = c.observed_forecast(restarted)
+            obs["forecast"] = c.observed_forecast_after_reset(
+                None if final is None else final["forecast"], restarted)
         return obs
 
     def _infos(self) -> dict[str, Any]:
