@@ -128,19 +128,11 @@ def play(net, a, seeds: list[int], pending: bool = False) -> np.ndarray:
     """(len(seeds),) bool: the first episode of each seed found the target."""
     import torch
 
-    from train.ppo import batch_env
+    from train.ppo import first_episodes
 
-    n, K = len(seeds), a.sonars
-    env, obs, mask, step = batch_env(a, seeds)
-    live, success = np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
     with torch.no_grad():
-        while live.any():
-            obs, mask, _, done, det = step(team_moves(net, obs, mask, K, pending))
-            ended = live & done[::K]
-            success[ended] = det[::K][ended]
-            live &= ~done[::K]
-    env.close()
-    return success
+        return first_episodes(lambda obs, mask: team_moves(net, obs, mask, a.sonars, pending),
+                              a, seeds)[0]
 
 
 def paired(x: np.ndarray, y: np.ndarray) -> str:

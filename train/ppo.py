@@ -357,6 +357,26 @@ def batch_env(a: Args, seeds: list[int]):
     return env, obs, env.action_masks(), step
 
 
+def first_episodes(act, a: Args, seeds: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Play the first episode of each seed, all in one batch (:func:`batch_env`):
+    ``act(obs, mask)`` gives one action per slot. Returns (n,) bool success and (n,) return
+    (each team's mean over its slots)."""
+    n, K = len(seeds), a.sonars
+    env, obs, mask, step = batch_env(a, seeds)
+    live = np.ones(n, dtype=bool)
+    success = np.zeros(n, dtype=bool)
+    ret = np.zeros(n)
+    while live.any():
+        obs, mask, r, done, det = step(act(obs, mask))
+        r, done, det = r.reshape(n, K).mean(1), done[::K], det[::K]
+        ret[live] += r[live]
+        ended = live & done
+        success[ended] = det[ended]
+        live &= ~done
+    env.close()
+    return success, ret
+
+
 def validate(net, a: Args, seeds: list[int]) -> dict[str, float]:
     """Deterministic play of ``net`` (a :class:`~agents.networks.SearchActorCritic`) on the
     first episode of each seed, all in one batch; success rate and mean return."""
@@ -364,22 +384,12 @@ def validate(net, a: Args, seeds: list[int]) -> dict[str, float]:
 
     from agents.ppo import observation_tensors
 
-    n, K = len(seeds), a.sonars
-    env, obs, mask, step = batch_env(a, seeds)
-    live = np.ones(n, dtype=bool)
-    success = np.zeros(n, dtype=bool)
-    ret = np.zeros(n)
+    def act(obs, mask):
+        return net.act(observation_tensors(obs, batch=True),
+                       torch.as_tensor(np.asarray(mask, dtype=bool))).numpy()
+
     with torch.no_grad():
-        while live.any():
-            actions = net.act(observation_tensors(obs, batch=True),
-                              torch.as_tensor(np.asarray(mask, dtype=bool))).numpy()
-            obs, mask, r, done, det = step(actions)
-            r, done, det = r.reshape(n, K).mean(1), done[::K], det[::K]
-            ret[live] += r[live]
-            ended = live & done
-            success[ended] = det[ended]
-            live &= ~done
-    env.close()
+        success, ret = first_episodes(act, a, seeds)
     return {"success_rate": float(success.mean()), "mean_return": float(ret.mean())}
 
 
