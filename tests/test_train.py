@@ -736,3 +736,51 @@ def test_pending_moves_probe_features_and_turn_play(tmp_path):
     (tmp_path / "args.json").write_text(json.dumps(dataclasses.asdict(a)))
     with pytest.raises(ValueError, match="not teams of 3 sonars"):
         script.main([str(tmp_path / "args.json"), str(tmp_path / "d.npz"), "--episodes", "2"])
+
+
+def test_averaging_probe_groups(tmp_path, capsys):
+    """scripts/averaging_probe.py: a network averaged with itself plays its own moves; one
+    frame of a dihedral network is not its eight; '@1' of a one-frame network and bad
+    episode counts are refused; the script prints one line per group."""
+    import importlib.util
+
+    import torch
+
+    from agents.networks import SearchActorCritic
+    from agents.ppo import observation_tensors, save_network
+    from agents.sb3_features import settings_for
+    from train.ppo import batch_env, make_train_env
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "averaging_probe.py"
+    spec = importlib.util.spec_from_file_location("averaging_probe", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    a = _args(tmp_path / "p", sonars=2, num_envs=2, set=SHORT + ["agent_index=true"])
+    base = settings_for(make_train_env(a)[0])
+    files = {}
+    for i, (name, sym) in enumerate((("a", "none"), ("b", "none"), ("d", "dihedral"))):
+        torch.manual_seed(i)
+        net = SearchActorCritic(dataclasses.replace(base, symmetries=sym))
+        files[name] = str(save_network(net, tmp_path / f"{name}.pt"))
+    env, obs, mask, _ = batch_env(a, validation_seeds(0, 6))
+    env.close()
+    rows = np.arange(len(mask))
+    with torch.no_grad():
+        moves = {g: script.group_moves(script.load_group(g), obs, mask)
+                 for g in (files["a"], f"{files['a']}+{files['a']}", files["d"] + "@1")}
+        t = observation_tensors(obs, batch=True)
+        eight = script.load_group(files["d"])[0].logits(t)
+        one = script.load_group(files["d"] + "@1")[0].logits(t)
+    np.testing.assert_array_equal(moves[files["a"]], moves[f"{files['a']}+{files['a']}"])
+    for m in moves.values():
+        assert m.shape == (len(mask),) and mask[rows, m].all()
+    assert not torch.allclose(eight, one)
+    with pytest.raises(ValueError, match="one frame of a dihedral"):
+        script.load_group(files["a"] + "@1")
+    (tmp_path / "args.json").write_text(json.dumps(dataclasses.asdict(a)))
+    with pytest.raises(ValueError, match="episodes=0"):
+        script.main([str(tmp_path / "args.json"), files["a"], "--episodes", "0"])
+    assert script.main([str(tmp_path / "args.json"), files["a"], f"{files['a']}+{files['b']}",
+                        "--episodes", "3", "--eval-seed", "1"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 2 and "minus the first group" in lines[1]

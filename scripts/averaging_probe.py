@@ -1,0 +1,118 @@
+"""Is the team clone's gap to its teacher variance or bias? Average several networks, or
+one dihedral network's eight frames, and see whether the average plays better than its
+parts.
+
+    python scripts/averaging_probe.py runs/k4-v33/args.json --episodes 4000 --eval-seed 12 \\
+        runs/k4-v33/policy.pt runs/k4-v33s1/policy.pt \\
+        runs/k4-v33/policy.pt+runs/k4-v33s1/policy.pt agents/pretrained/ppo-benchmark-k4.pt@1
+
+``ARGS`` is a run's ``args.json`` (the env it trained on). Each further argument is a
+**group**: weights files of ours (:func:`agents.ppo.load_network`) joined by ``+``, whose
+logits are averaged (the mean of the members' log-probabilities: each member's
+log-softmax differs from its logits by one number per row, so the argmax and the softmax
+are the same); a file ending in ``@1`` plays a dihedral network on its first frame only
+(its heads' average over the 8 frames switched off). Every group plays the first episode of
+each of ``--episodes`` validation seeds of ``--eval-seed`` (``train.ppo.validation_seeds``:
+never training episodes), deterministic and masked, in one batch. Printed: each group's
+success rate and its paired difference from the first group's [95% bootstrap CI].
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's packages
+
+ONE_FRAME = "@1"
+
+
+def load_group(spec: str) -> list:
+    """The networks of one group (module docstring), in evaluation mode."""
+    from agents.networks import set_symmetrise
+    from agents.ppo import load_network
+
+    nets = []
+    for path in spec.split("+"):
+        one = path.endswith(ONE_FRAME)
+        net, _ = load_network(path[: -len(ONE_FRAME)] if one else path)
+        if one:
+            if net.settings.symmetries != "dihedral":
+                raise ValueError(f"{path!r}: '{ONE_FRAME}' plays one frame of a dihedral "
+                                 f"network; this one has symmetries={net.settings.symmetries!r}")
+            set_symmetrise(net, False)
+        nets.append(net.eval())
+    if len({(n.settings.nx, n.settings.ny, n.settings.n_actions) for n in nets}) > 1:
+        raise ValueError(f"group {spec!r}: its networks differ in grid or actions")
+    return nets
+
+
+def group_moves(nets: list, obs, mask) -> np.ndarray:
+    """Deterministic masked moves of the group's mean logits."""
+    import torch
+
+    from agents.ppo import observation_tensors
+
+    t = observation_tensors(obs, batch=True)
+    logits = sum(net.logits(t) for net in nets) / len(nets)
+    allowed = torch.as_tensor(np.asarray(mask, dtype=bool))
+    return logits.masked_fill(~allowed, float("-inf")).argmax(1).numpy()
+
+
+def play(nets: list, a, seeds: list[int]) -> np.ndarray:
+    """(len(seeds),) bool: the first episode of each seed found the target."""
+    import torch
+
+    from train.ppo import first_episodes
+
+    with torch.no_grad():
+        return first_episodes(lambda obs, mask: group_moves(nets, obs, mask), a, seeds)[0]
+
+
+def paired(x: np.ndarray, y: np.ndarray) -> str:
+    from train.evaluate import bootstrap_ci
+
+    d = x.astype(float) - y.astype(float)
+    lo, hi = bootstrap_ci(d, seed=0)
+    return f"{100 * d.mean():+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] pp"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("args", help="a run's args.json")
+    p.add_argument("groups", nargs="+", help="weights files joined by '+'; '@1': one frame")
+    p.add_argument("--episodes", type=int, default=1000)
+    p.add_argument("--eval-seed", type=int, default=9)
+    o = p.parse_args(argv)
+    if o.episodes < 1:
+        raise ValueError(f"--episodes={o.episodes} is outside the allowed range [1, inf)")
+    import torch
+
+    from train.ppo import Args, validation_seeds
+
+    torch.set_num_threads(2)
+    card = json.loads(Path(o.args).read_text())
+    card.pop("out", None)
+    a = Args(**card)
+    seeds = validation_seeds(o.eval_seed, o.episodes)
+    groups = [load_group(g) for g in o.groups]  # every file checked before any play
+    first = None
+    for spec, nets in zip(o.groups, groups, strict=True):
+        t0 = time.perf_counter()
+        s = play(nets, a, seeds)
+        line = f"{spec}: success {s.mean():.1%} ({time.perf_counter() - t0:.0f} s)"
+        if first is None:
+            first = s
+        else:
+            line += f"; minus the first group {paired(s, first)}"
+        print(line, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
