@@ -23,7 +23,11 @@ off the grid stays) and kept by value plus a look-ahead ``alpha * q * potential`
 belief left by the path blurred at 1, 3 and 9 cells (so that paths heading for the mass
 are kept while no look has found any yet); at most ``per_cell`` paths per end cell keep
 the beam spread. The best path by value (the look-ahead only orders the beam) is played
-from the first step; it is replanned only at a new episode (open-loop: module docstring).
+from the first step; it is replanned only at a new episode (open-loop: module docstring),
+or with ``replan_every`` R every R steps, from the belief's cloud then. That changes little
+of the planner's own play (session 15: 1,000 episodes of seed 777, K = 4: 78.6% open-loop,
+78.5% with R = 4 at 2.6x the time, 79.2% with R = 1 at 8.5x) but gives each state the move
+of a plan made there, which a clone of it (``subsearch train --bc-planner-replan R``) sees.
 The settings were chosen on seeds 777 (40 episodes, 2026-12-17): width 64 gives the same
 value as 256 and 1,024 within 0.05 pp. A step's sums are compiled (numba, plain IEEE sums in a
 fixed order, so the same on every machine; session 11): 2.2x faster than the numpy they
@@ -190,12 +194,18 @@ class PlannerPolicy(SearchPolicy):
         alpha: weight of the look-ahead that orders the beam (>= 0).
         rounds: rounds of coordinate descent on the team's plan after the sequential one
             (>= 0; module docstring); no effect with one sonar.
+        replan_every: None (default): the open-loop plan of the episode's start, played to
+            the end; R >= 1: a new plan from the belief's cloud every R steps (the remaining
+            steps only), so that the move of each state is the plan made from that state
+            (the beam search is approximate: a plan made later need not continue the
+            first). Costs about H / (2 R) times the planning of one plan an episode.
     """
 
     needs_env = True
 
     def __init__(self, spec: EnvSpec, env: Any = None, index: int = 0, width: int = 64,
-                 per_cell: int = 4, alpha: float = 0.1, rounds: int = 0) -> None:
+                 per_cell: int = 4, alpha: float = 0.1, rounds: int = 0,
+                 replan_every: int | None = None) -> None:
         super().__init__(spec)
         self.core, index = env_core(env, index, "policy 'planner' reads the belief's "
                                     "particle cloud")
@@ -211,10 +221,15 @@ class PlannerPolicy(SearchPolicy):
         for name, v, lo in (("width", width, 1), ("per_cell", per_cell, 1), ("rounds", rounds, 0)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
                 raise ValueError(f"{name}={v!r} is outside the allowed range [{lo}, inf)")
+        if replan_every is not None and (isinstance(replan_every, bool) or not isinstance(
+                replan_every, (int, np.integer)) or replan_every < 1):
+            raise ValueError(f"replan_every={replan_every!r} is outside the allowed range "
+                             "[1, inf) (or None: plan once an episode)")
         if not (isinstance(alpha, (int, float)) and np.isfinite(alpha) and alpha >= 0):
             raise ValueError(f"alpha={alpha!r} is outside the allowed range [0, inf)")
         self.index, self.width, self.per_cell, self.alpha = int(index), width, per_cell, alpha
         self.rounds = int(rounds)
+        self.replan_every = None if replan_every is None else int(replan_every)
         self._dest = move_destinations(spec.nx, spec.ny)
         self._seed = 0
         self._moves: np.ndarray | None = None
@@ -293,7 +308,8 @@ class PlannerPolicy(SearchPolicy):
         K = len(view.cells)
         if left <= 0:
             return np.zeros(K, dtype=np.int64)
-        if self._moves is None:
+        if self._moves is None or (self.replan_every is not None
+                                   and step - self._first >= self.replan_every):
             self._moves = self._plan_team(view.cells, left)
             self._first = step
         i = step - self._first

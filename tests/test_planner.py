@@ -137,7 +137,8 @@ def test_needs_the_particle_model_and_the_env():
     with pytest.raises(ValueError, match="action_mode='move'"):
         make_policy("planner", env=cells)
     for bad in ({"width": 0}, {"per_cell": 1.5}, {"alpha": -1.0}, {"alpha": float("nan")},
-                {"rounds": -1}, {"rounds": 1.0}, {"rounds": True}):
+                {"rounds": -1}, {"rounds": 1.0}, {"rounds": True}, {"replan_every": 0},
+                {"replan_every": 2.0}, {"replan_every": True}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             make_policy("planner", env=env, **bad)
 
@@ -191,3 +192,45 @@ def test_rounds_of_coordinate_descent_never_lower_the_team_plan():
         pl.act(obs, info)
         plans.append(pl._moves.copy())
     assert np.array_equal(plans[0], plans[1])
+
+
+def test_replan_every_plans_again_from_the_current_belief():
+    """``replan_every=R``: a new plan every R steps, made from the belief's cloud at that
+    step for the steps left; its first move is what the policy plays there. The default
+    plans once; R larger than the horizon plays the same moves as the default."""
+    env = parallel_env(n_sonars=2, scenario="benchmark")
+    counts = {}
+    for R in (None, 1, 3, 10**6):
+        obs, _ = env.reset(seed=5)
+        pl = make_policy("planner", env=env, replan_every=R)
+        pl.reset(seed=2)
+        calls = []
+
+        def recorded(here, steps, plan_team=pl._plan_team, calls=calls):
+            calls.append((here.copy(), steps))
+            return plan_team(here, steps)
+
+        pl._plan_team = recorded
+        moves, steps = [], 0
+        while env.agents and steps < 7:
+            act = pl.act(obs, {})
+            if calls[-1][1] == pl.spec.horizon_steps - steps:  # a plan made this step
+                here = env.unwrapped.core.sonar_cell[0]
+                assert np.array_equal(calls[-1][0], here)
+                fresh = make_policy("planner", env=env)  # the plan from this state alone
+                fresh.reset(seed=2)
+                fresh._first = steps
+                expect = fresh._plan_team(here, pl.spec.horizon_steps - steps)[:, 0]
+                assert [act[a] for a in env.possible_agents] == expect.tolist()
+            moves.append(act)
+            obs, *_ = env.step(act)
+            steps += 1
+        counts[R] = [s for _, s in calls]
+        if R is None:
+            default = moves
+        elif R == 10**6:
+            assert moves == default
+    H = make_policy("planner", env=env).spec.horizon_steps
+    assert counts[None] == counts[10**6] == [H]
+    assert counts[1] == [H - i for i in range(7)]
+    assert counts[3] == [H, H - 3, H - 6]

@@ -699,6 +699,35 @@ def test_bc_planner_rounds_reach_the_team_planner_and_the_cache_key(tmp_path, mo
         train(_args(tmp_path / "bad", bc_planner_rounds=2))
 
 
+
+def test_bc_planner_replan_reaches_the_planner_and_the_cache_key(tmp_path, monkeypatch):
+    """--bc-planner-replan R: every planner of the teacher play gets replan_every=R; the
+    cache key records it (the default's key is the one of before); bad values, or R
+    without the planner, are refused by name."""
+    import agents
+    from train.ppo import _teacher_key, teacher_rollouts
+
+    built = []
+    real = agents.make_policy
+
+    def spy(name, *args, **kw):
+        policy = real(name, *args, **kw)
+        built.append((name, getattr(policy, "replan_every", None)))
+        return policy
+
+    monkeypatch.setattr(agents, "make_policy", spy)
+    a = _args(tmp_path / "r", num_envs=2, bc_policy="planner", bc_planner_replan=3)
+    obs, actions, masks, _ = teacher_rollouts(a, 32)
+    assert built and all(b == ("planner", 3) for b in built)
+    assert masks[np.arange(len(actions)), actions].all()
+    assert _teacher_key(a)["bc_planner_replan"] == 3
+    assert "bc_planner_replan" not in _teacher_key(_args(tmp_path / "d", bc_policy="planner"))
+    for bad in (-1, True, 1.5):
+        with pytest.raises(ValueError, match="bc_planner_replan"):
+            train(_args(tmp_path / "bad", bc_policy="planner", bc_planner_replan=bad))
+    with pytest.raises(ValueError, match="needs bc_policy='planner'"):
+        train(_args(tmp_path / "bad", bc_planner_replan=2))
+
 def test_pending_moves_probe_features_and_turn_play(tmp_path):
     """scripts/pending_moves_probe.py: sonar k's row holds the one-hot moves of sonars j < k
     only; a clone that decides sonar by sonar plays the team env to the end of every episode;

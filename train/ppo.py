@@ -136,6 +136,11 @@ class Args:
     """With --bc-policy planner and K > 1: rounds of coordinate descent on the team's plan
     after the sequential one (each sonar replanned on what the others leave; agents.planner,
     its ``rounds``); 0: the sequential plan, the planner's default."""
+    bc_planner_replan: int = 0
+    """With --bc-policy planner: R >= 1 makes the planner plan again from the belief every R
+    steps (agents.planner, its ``replan_every``), so that each sample's move is the plan
+    made from that state or at most R - 1 steps before; 0: one plan an episode, the
+    planner's default. Costs about H / (2 R) times the planner's play."""
     bc_epochs: int = 8
     """Passes over the greedy data in the behaviour cloning stage."""
     bc_learning_rate: float = 1e-3
@@ -259,6 +264,12 @@ def check_args(a: Args) -> None:
         raise ValueError(f"bc_planner_rounds={rounds!r} is outside the allowed range [0, inf)")
     if rounds and a.bc_policy != "planner":
         raise ValueError(f"bc_planner_rounds={rounds!r} needs bc_policy='planner', not "
+                         f"{a.bc_policy!r}")
+    replan = a.bc_planner_replan
+    if isinstance(replan, bool) or not isinstance(replan, int) or replan < 0:
+        raise ValueError(f"bc_planner_replan={replan!r} is outside the allowed range [0, inf)")
+    if replan and a.bc_policy != "planner":
+        raise ValueError(f"bc_planner_replan={replan!r} needs bc_policy='planner', not "
                          f"{a.bc_policy!r}")
 
 
@@ -559,7 +570,10 @@ def _teacher_play(a: Args, T: int, streams: list[int], out: str | None = None):
 
 def teacher_kwargs(a: Args) -> dict[str, Any]:
     """The teacher's own settings beyond its name (``make_policy``'s kwargs)."""
-    return {"rounds": a.bc_planner_rounds} if a.bc_planner_rounds else {}
+    kwargs: dict[str, Any] = {"rounds": a.bc_planner_rounds} if a.bc_planner_rounds else {}
+    if a.bc_planner_replan:
+        kwargs["replan_every"] = a.bc_planner_replan
+    return kwargs
 
 
 def _teacher_key(a: Args) -> dict[str, Any]:
@@ -574,6 +588,8 @@ def _teacher_key(a: Args) -> dict[str, Any]:
         key["planner_version"] = PLANNER_VERSION
     if a.bc_planner_rounds:  # (absent for the default: older caches keep their key)
         key["bc_planner_rounds"] = a.bc_planner_rounds
+    if a.bc_planner_replan:
+        key["bc_planner_replan"] = a.bc_planner_replan
     return key
 
 
