@@ -74,14 +74,6 @@ def play(nets: list, a, seeds: list[int]) -> np.ndarray:
         return first_episodes(lambda obs, mask: group_moves(nets, obs, mask), a, seeds)[0]
 
 
-def paired(x: np.ndarray, y: np.ndarray) -> str:
-    from train.evaluate import bootstrap_ci
-
-    d = x.astype(float) - y.astype(float)
-    lo, hi = bootstrap_ci(d, seed=0)
-    return f"{100 * d.mean():+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] pp"
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("args", help="a run's args.json")
@@ -93,6 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         raise ValueError(f"--episodes={o.episodes} is outside the allowed range [1, inf)")
     import torch
 
+    from train.evaluate import paired_text
     from train.ppo import Args, validation_seeds
 
     torch.set_num_threads(2)
@@ -109,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         if first is None:
             first = s
         else:
-            line += f"; minus the first group {paired(s, first)}"
+            line += f"; minus the first group {paired_text(s, first)}"
         print(line, flush=True)
     return 0
 

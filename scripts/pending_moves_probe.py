@@ -135,14 +135,6 @@ def play(net, a, seeds: list[int], pending: bool = False) -> np.ndarray:
                               a, seeds)[0]
 
 
-def paired(x: np.ndarray, y: np.ndarray) -> str:
-    from train.evaluate import bootstrap_ci
-
-    d = x.astype(float) - y.astype(float)
-    lo, hi = bootstrap_ci(d, seed=0)
-    return f"{100 * d.mean():+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] pp"
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("args", help="a K > 1 run's args.json")
@@ -157,6 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from agents.ppo import load_network
+    from train.evaluate import paired_text
     from train.ppo import Args, validation_seeds
 
     torch.set_num_threads(2)
@@ -182,12 +175,12 @@ def main(argv: list[str] | None = None) -> int:
                         o.epochs, o.seed, log=lambda s: print(s, flush=True))
         success[name] = play(net, a, seeds, with_pending)
         print(f"{name}: success {success[name].mean():.1%}", flush=True)
-    print(f"pending - plain: {paired(success['pending'], success['plain'])}")
+    print(f"pending - plain: {paired_text(success['pending'], success['plain'])}")
     for path in o.networks:
         net, _ = load_network(path)
         s = play(net.eval(), a, seeds)
         print(f"{path}: success {s.mean():.1%}; minus the plain clone "
-              f"{paired(s, success['plain'])}")
+              f"{paired_text(s, success['plain'])}")
     return 0
 
 

@@ -18,6 +18,7 @@ from train.evaluate import (
     bootstrap_ci,
     episode_seeds,
     evaluate,
+    paired_text,
     play,
     summarise,
 )
@@ -373,3 +374,12 @@ def test_default_policies_leave_out_the_planner_where_it_cannot_play():
     assert default_policies(bench) == list(DEFAULT_POLICIES)
     for case in ((paper,), (bench, "cell"), (bench, "move", 2)):
         assert default_policies(*case) == [n for n in DEFAULT_POLICIES if n != "planner"]
+
+
+def test_paired_text_is_the_mean_difference_and_its_ci():
+    """paired_text: the paired mean difference in pp with the bootstrap CI of bootstrap_ci."""
+    x = np.array([1, 1, 0, 1, 0, 1, 1, 0], dtype=bool)
+    y = np.array([0, 1, 0, 1, 1, 0, 0, 0], dtype=bool)
+    lo, hi = bootstrap_ci(x.astype(float) - y, seed=0)
+    assert paired_text(x, y) == f"+25.0 [{100 * lo:+.1f}, {100 * hi:+.1f}] pp"
+    assert paired_text(y, y) == "+0.0 [+0.0, +0.0] pp"

@@ -669,10 +669,15 @@ def test_dagger_join_grows_the_teacher_data_in_place_only_when_safe(tmp_path):
     assert out.dtype == np.float64 and root(out) is not ints
 
 
-def test_bc_planner_rounds_reach_the_team_planner_and_the_cache_key(tmp_path, monkeypatch):
-    """--bc-planner-rounds N: every team planner the teacher play builds gets rounds=N; the
-    cache key records it (and the default's key is the one of before); a bad count, or
-    rounds without the planner, is refused by name."""
+@pytest.mark.parametrize("field, attr, value, sonars", [
+    ("bc_planner_rounds", "rounds", 1, 2),
+    ("bc_planner_replan", "replan_every", 3, 1),
+])
+def test_bc_planner_settings_reach_the_planner_and_the_cache_key(tmp_path, monkeypatch, field,
+                                                                  attr, value, sonars):
+    """--bc-planner-rounds N (K > 1) and --bc-planner-replan R: every planner the teacher
+    play builds gets the setting; the cache key records it (and the default's key is the
+    one of before); a bad value, or the setting without the planner, is refused by name."""
     import agents
     from train.ppo import _teacher_key, teacher_rollouts
 
@@ -681,52 +686,22 @@ def test_bc_planner_rounds_reach_the_team_planner_and_the_cache_key(tmp_path, mo
 
     def spy(name, *args, **kw):
         policy = real(name, *args, **kw)
-        built.append((name, getattr(policy, "rounds", None)))
+        built.append((name, getattr(policy, attr, None)))
         return policy
 
     monkeypatch.setattr(agents, "make_policy", spy)
-    a = _args(tmp_path / "r", sonars=2, num_envs=2, bc_policy="planner", bc_planner_rounds=1)
+    a = _args(tmp_path / "r", sonars=sonars, num_envs=2, bc_policy="planner", **{field: value})
     obs, actions, masks, _ = teacher_rollouts(a, 32)
-    assert built and all(b == ("planner", 1) for b in built)
+    assert built and all(b == ("planner", value) for b in built)
     assert masks[np.arange(len(actions)), actions].all()
-    assert _teacher_key(a)["bc_planner_rounds"] == 1
-    assert "bc_planner_rounds" not in _teacher_key(_args(tmp_path / "d", bc_policy="planner"))
-    for bad, match in ((-1, r"bc_planner_rounds=-1 is outside"), (True, "bc_planner_rounds"),
-                       (1.5, "bc_planner_rounds")):
+    assert _teacher_key(a)[field] == value
+    assert field not in _teacher_key(_args(tmp_path / "d", bc_policy="planner"))
+    for bad, match in ((-1, rf"{field}=-1 is outside"), (True, field), (1.5, field)):
         with pytest.raises(ValueError, match=match):
-            train(_args(tmp_path / "bad", bc_policy="planner", bc_planner_rounds=bad))
+            train(_args(tmp_path / "bad", bc_policy="planner", **{field: bad}))
     with pytest.raises(ValueError, match="needs bc_policy='planner'"):
-        train(_args(tmp_path / "bad", bc_planner_rounds=2))
+        train(_args(tmp_path / "bad", **{field: 2}))
 
-
-
-def test_bc_planner_replan_reaches_the_planner_and_the_cache_key(tmp_path, monkeypatch):
-    """--bc-planner-replan R: every planner of the teacher play gets replan_every=R; the
-    cache key records it (the default's key is the one of before); bad values, or R
-    without the planner, are refused by name."""
-    import agents
-    from train.ppo import _teacher_key, teacher_rollouts
-
-    built = []
-    real = agents.make_policy
-
-    def spy(name, *args, **kw):
-        policy = real(name, *args, **kw)
-        built.append((name, getattr(policy, "replan_every", None)))
-        return policy
-
-    monkeypatch.setattr(agents, "make_policy", spy)
-    a = _args(tmp_path / "r", num_envs=2, bc_policy="planner", bc_planner_replan=3)
-    obs, actions, masks, _ = teacher_rollouts(a, 32)
-    assert built and all(b == ("planner", 3) for b in built)
-    assert masks[np.arange(len(actions)), actions].all()
-    assert _teacher_key(a)["bc_planner_replan"] == 3
-    assert "bc_planner_replan" not in _teacher_key(_args(tmp_path / "d", bc_policy="planner"))
-    for bad in (-1, True, 1.5):
-        with pytest.raises(ValueError, match="bc_planner_replan"):
-            train(_args(tmp_path / "bad", bc_policy="planner", bc_planner_replan=bad))
-    with pytest.raises(ValueError, match="needs bc_policy='planner'"):
-        train(_args(tmp_path / "bad", bc_planner_replan=2))
 
 def test_pending_moves_probe_features_and_turn_play(tmp_path):
     """scripts/pending_moves_probe.py: sonar k's row holds the one-hot moves of sonars j < k

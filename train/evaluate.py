@@ -331,6 +331,14 @@ def _play_all(names, seeds, kwargs_of, workers: int, bar) -> dict[str, EpisodeRe
 
 
 # ------------------------------------------------------------------------------ statistics
+def paired_text(x: np.ndarray, y: np.ndarray, seed: int = 0) -> str:
+    """``"+d [lo, hi] pp"``: the mean of ``x - y`` (per-episode successes, paired) in
+    percentage points with its :func:`bootstrap_ci`."""
+    d = np.asarray(x, dtype=np.float64) - np.asarray(y, dtype=np.float64)
+    lo, hi = bootstrap_ci(d, seed=seed)
+    return f"{100 * d.mean():+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] pp"
+
+
 def bootstrap_ci(x: np.ndarray, seed: int, confidence: float = 0.95) -> tuple[float, float]:
     """95% bootstrap CI of the mean of ``x`` (BCa; percentile if BCa is undefined); a
     constant sample gives [x, x]; an empty one NaNs."""

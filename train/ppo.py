@@ -259,18 +259,12 @@ def check_args(a: Args) -> None:
                          "policies that see no hidden information)")
     if not 0.0 < a.gamma <= 1.0:
         raise ValueError(f"gamma={a.gamma!r}: expected a number in (0, 1]")
-    rounds = a.bc_planner_rounds
-    if isinstance(rounds, bool) or not isinstance(rounds, int) or rounds < 0:
-        raise ValueError(f"bc_planner_rounds={rounds!r} is outside the allowed range [0, inf)")
-    if rounds and a.bc_policy != "planner":
-        raise ValueError(f"bc_planner_rounds={rounds!r} needs bc_policy='planner', not "
-                         f"{a.bc_policy!r}")
-    replan = a.bc_planner_replan
-    if isinstance(replan, bool) or not isinstance(replan, int) or replan < 0:
-        raise ValueError(f"bc_planner_replan={replan!r} is outside the allowed range [0, inf)")
-    if replan and a.bc_policy != "planner":
-        raise ValueError(f"bc_planner_replan={replan!r} needs bc_policy='planner', not "
-                         f"{a.bc_policy!r}")
+    for name in ("bc_planner_rounds", "bc_planner_replan"):  # the planner's own settings
+        v = getattr(a, name)
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise ValueError(f"{name}={v!r} is outside the allowed range [0, inf)")
+        if v and a.bc_policy != "planner":
+            raise ValueError(f"{name}={v!r} needs bc_policy='planner', not {a.bc_policy!r}")
 
 
 # ---------------------------------------------------------------------------------------
