@@ -366,12 +366,13 @@ class SearchCore:
         rows = np.arange(len(envs))
         return xy[rows, ..., i0, :] * (1.0 - w) + xy[rows, ..., i0 + 1, :] * w
 
-    def _poisson_inputs(self, times: np.ndarray) -> RingPrior:
+    def _poisson_inputs(self, times: np.ndarray | None) -> RingPrior:
         """The Poisson kernel's ring prior at ``times`` (B,): pmf table and the index of each
         env's row (also of its relax factor), the centres and each env's index, the ring
         tables, whether rows are renormalised over the grid (the paper's form), and the
         survival map. By step number in ``steps`` when every step lasts t_i (looked up
-        inside the kernel, after the step count advanced)."""
+        inside the kernel, after the step count advanced): then ``times`` is not read (None
+        allowed)."""
 
         def prior(pmf, index, centres, centre_index) -> RingPrior:
             return RingPrior(pmf, index, centres, centre_index, self._inv_counts,
@@ -594,7 +595,7 @@ class SearchCore:
         if not self.particle:  # one compiled call: detection, Bayes, rewards
             return self._search_step(
                 dest, duration, self.state, self.constants,
-                self._poisson_inputs(self.time_s + duration),
+                self._poisson_inputs(None if self.fixed_time else self.time_s + duration),
                 self._belief_out(every_row=True), self._threaded,
             )
         self._drift_particles(duration)
