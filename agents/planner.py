@@ -218,13 +218,12 @@ class PlannerPolicy(SearchPolicy):
         if self.core.n_targets != 1:
             raise ValueError(f"policy 'planner' plans for one target, not "
                              f"n_targets={self.core.n_targets}")
-        for name, v, lo in (("width", width, 1), ("per_cell", per_cell, 1), ("rounds", rounds, 0)):
+        counts = [("width", width, 1), ("per_cell", per_cell, 1), ("rounds", rounds, 0)]
+        if replan_every is not None:  # (None: plan once an episode)
+            counts.append(("replan_every", replan_every, 1))
+        for name, v, lo in counts:
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
                 raise ValueError(f"{name}={v!r} is outside the allowed range [{lo}, inf)")
-        if replan_every is not None and (isinstance(replan_every, bool) or not isinstance(
-                replan_every, (int, np.integer)) or replan_every < 1):
-            raise ValueError(f"replan_every={replan_every!r} is outside the allowed range "
-                             "[1, inf) (or None: plan once an episode)")
         if not (isinstance(alpha, (int, float)) and np.isfinite(alpha) and alpha >= 0):
             raise ValueError(f"alpha={alpha!r} is outside the allowed range [0, inf)")
         self.index, self.width, self.per_cell, self.alpha = int(index), width, per_cell, alpha

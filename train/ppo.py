@@ -210,6 +210,11 @@ def overrides_of(items: list[Any]) -> dict[str, Any]:
     return dict(pairs)
 
 
+PLANNER_SETTINGS = {"bc_planner_rounds": "rounds", "bc_planner_replan": "replan_every"}
+"""The planner's own settings among the :class:`Args` fields (0: the planner's default) and
+the ``PlannerPolicy`` argument each one sets."""
+
+
 def check_args(a: Args) -> None:
     """ValueError naming a bad field."""
     for name in ("sonars", "total_timesteps", "num_envs", "n_steps", "batch_size", "n_epochs",
@@ -259,7 +264,7 @@ def check_args(a: Args) -> None:
                          "policies that see no hidden information)")
     if not 0.0 < a.gamma <= 1.0:
         raise ValueError(f"gamma={a.gamma!r}: expected a number in (0, 1]")
-    for name in ("bc_planner_rounds", "bc_planner_replan"):  # the planner's own settings
+    for name in PLANNER_SETTINGS:
         v = getattr(a, name)
         if isinstance(v, bool) or not isinstance(v, int) or v < 0:
             raise ValueError(f"{name}={v!r} is outside the allowed range [0, inf)")
@@ -562,12 +567,14 @@ def _teacher_play(a: Args, T: int, streams: list[int], out: str | None = None):
     return Obs, A, M, R, D
 
 
+def _planner_settings(a: Args) -> dict[str, int]:
+    """The :data:`PLANNER_SETTINGS` fields of ``a`` that differ from the default (0)."""
+    return {name: getattr(a, name) for name in PLANNER_SETTINGS if getattr(a, name)}
+
+
 def teacher_kwargs(a: Args) -> dict[str, Any]:
     """The teacher's own settings beyond its name (``make_policy``'s kwargs)."""
-    kwargs: dict[str, Any] = {"rounds": a.bc_planner_rounds} if a.bc_planner_rounds else {}
-    if a.bc_planner_replan:
-        kwargs["replan_every"] = a.bc_planner_replan
-    return kwargs
+    return {PLANNER_SETTINGS[name]: v for name, v in _planner_settings(a).items()}
 
 
 def _teacher_key(a: Args) -> dict[str, Any]:
@@ -580,10 +587,7 @@ def _teacher_key(a: Args) -> dict[str, Any]:
         from agents.planner import PLANNER_VERSION
 
         key["planner_version"] = PLANNER_VERSION
-    if a.bc_planner_rounds:  # (absent for the default: older caches keep their key)
-        key["bc_planner_rounds"] = a.bc_planner_rounds
-    if a.bc_planner_replan:
-        key["bc_planner_replan"] = a.bc_planner_replan
+    key.update(_planner_settings(a))  # (absent at the default: older caches keep their key)
     return key
 
 
