@@ -25,9 +25,10 @@ are kept while no look has found any yet); at most ``per_cell`` paths per end ce
 the beam spread. The best path by value (the look-ahead only orders the beam) is played
 from the first step; it is replanned only at a new episode (open-loop: module docstring),
 or with ``replan_every`` R every R steps, from the belief's cloud then. That changes little
-of the planner's own play (session 15: 1,000 episodes of seed 777, K = 4: 78.6% open-loop,
-78.5% with R = 4 at 2.6x the time, 79.2% with R = 1 at 8.5x) but gives each state the move
-of a plan made there, which a clone of it (``subsearch train --bc-planner-replan R``) sees.
+of the planner's own play (session 15, ``scripts/replan_probe.py``: 1,000 episodes of seed
+777, K = 4: 78.6% open-loop, 78.5% with R = 4 at 2.6x the time, 79.2% with R = 1 at 8.5x)
+but gives each state the move of a plan made there, which a clone of it (``subsearch train
+--bc-planner-replan R``) sees.
 The settings were chosen on seeds 777 (40 episodes, 2026-12-17): width 64 gives the same
 value as 256 and 1,024 within 0.05 pp. A step's sums are compiled (numba, plain IEEE sums in a
 fixed order, so the same on every machine; session 11): 2.2x faster than the numpy they

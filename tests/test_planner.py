@@ -234,3 +234,24 @@ def test_replan_every_plans_again_from_the_current_belief():
     assert counts[None] == counts[10**6] == [H]
     assert counts[1] == [H - i for i in range(7)]
     assert counts[3] == [H, H - 3, H - 6]
+
+
+def test_replan_probe_plays_the_same_episodes_for_every_setting(capsys):
+    """scripts/replan_probe.py: R beyond the horizon plays exactly the default's episodes;
+    one line per setting and one difference per later setting; bad counts are refused."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "replan_probe.py"
+    spec = importlib.util.spec_from_file_location("replan_probe", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    assert script.replan_value("none") is None and script.replan_value("3") == 3
+    once, _, steps = script.play(None, 3, 1, 2)
+    never, _, steps_never = script.play(10**6, 3, 1, 2)
+    assert np.array_equal(once, never) and steps == steps_never > 0
+    with pytest.raises(ValueError, match="episodes=0"):
+        script.main(["--episodes", "0"])
+    assert script.main(["--episodes", "2", "--sonars", "2", "--replan", "none", "3"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 3 and lines[2].startswith("3 - None: ")
