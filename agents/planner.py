@@ -44,7 +44,7 @@ model, and ``belief_mode="particle"``, ``move`` actions and one target.
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numba import njit
@@ -53,7 +53,8 @@ from scipy.ndimage import gaussian_filter1d
 from .base import EnvSpec, SearchPolicy, TeamView, env_core
 from .oracle import move_destinations
 
-__all__ = ["PLANNER_VERSION", "PlannerPolicy", "beam_path", "path_value"]
+__all__ = ["PLANNER_VERSION", "BeamResult", "PlannerPolicy", "beam_path", "beam_search",
+           "path_value"]
 
 PLANNER_VERSION = 2
 """Bumped whenever the plans can change: 1, the numpy beam step; 2, the compiled one
@@ -154,6 +155,34 @@ def beam_path(
     """Beam search for the path of moves from cell ``here`` that finds the most weight
     (module docstring). ``dest`` (C, 9): the cell each move leads to; ``shape`` (ny, nx).
     Returns the (H,) moves and the path's probability of finding the target."""
+    found = beam_search(cells, weights, here, dest, shape, q, width, per_cell, alpha)
+    return found.moves, found.value
+
+
+class BeamResult(NamedTuple):
+    """What :func:`beam_search` found."""
+
+    moves: np.ndarray
+    """(H,) the best path's moves."""
+    value: float
+    """Its probability of finding the target."""
+    first_move_values: np.ndarray
+    """(9,) for each first move, the best value among the final beam's paths that start
+    with it; -inf for a move whose every path the beam dropped. Its maximum is ``value``."""
+
+
+def beam_search(
+    cells: np.ndarray,
+    weights: np.ndarray,
+    here: int,
+    dest: np.ndarray,
+    shape: tuple[int, int],
+    q: float,
+    width: int = 64,
+    per_cell: int = 4,
+    alpha: float = 0.1,
+) -> BeamResult:
+    """:func:`beam_path`, with the value of each first move the final beam holds."""
     ny, nx = shape
     C = ny * nx
     kernel = look_ahead_kernel(ny, nx)
@@ -179,7 +208,10 @@ def beam_path(
         value = total.ravel()[order]
         moves = np.concatenate([moves[parent], move[:, None]], axis=1)
     best = int(np.argmax(value))  # first maximum: the beam's order breaks ties
-    return moves[best], float(value[best])
+    first = np.full(dest.shape[1], -np.inf)
+    if H:
+        np.maximum.at(first, moves[:, 0], value)
+    return BeamResult(moves[best], float(value[best]), first)
 
 
 class PlannerPolicy(SearchPolicy):
@@ -234,6 +266,12 @@ class PlannerPolicy(SearchPolicy):
         self._seed = 0
         self._moves: np.ndarray | None = None
         self.planned_value: float | None = None  # the plan's probability of success
+        self.move_values: np.ndarray | None = None
+        """(K, 9) after a step whose move began a new plan: each sonar's beam value of every
+        first move (:attr:`BeamResult.first_move_values`, on the weight the sonars before it
+        leave, or with ``rounds`` the others), -inf where its beam kept no path; None when
+        the step played a move of an earlier plan. With ``replan_every=1``, every step's.
+        ``subsearch train --bc-soft-labels`` clones these values rather than the moves."""
 
     def _start_episode(self, seed: int | None = None) -> None:
         self._moves = None
@@ -278,34 +316,40 @@ class PlannerPolicy(SearchPolicy):
                 self._sweep(left, cells, int(here[k]), moves[k], float(self.spec.q[k]))
         return left
 
-    def _best_path(self, cells: np.ndarray, left: np.ndarray, here: int, k: int) -> np.ndarray:
-        return beam_path(cells, left, here, self._dest, (self.spec.ny, self.spec.nx),
-                         float(self.spec.q[k]), self.width, self.per_cell, self.alpha)[0]
+    def _best_path(self, cells: np.ndarray, left: np.ndarray, here: int, k: int) -> BeamResult:
+        return beam_search(cells, left, here, self._dest, (self.spec.ny, self.spec.nx),
+                           float(self.spec.q[k]), self.width, self.per_cell, self.alpha)
 
     def _plan_team(self, here: np.ndarray, steps: int) -> np.ndarray:
         cells, w = self.forecast_cells(steps)
         K = len(here)
         moves = np.zeros((K, steps), dtype=np.int64)
+        first = np.empty((K, self._dest.shape[1]))
         left = w.copy()
         for k in range(K):  # sonar k on the weight the others' paths leave
-            moves[k] = self._best_path(cells, left, int(here[k]), k)
+            found = self._best_path(cells, left, int(here[k]), k)
+            moves[k], first[k] = found.moves, found.first_move_values
             self._sweep(left, cells, int(here[k]), moves[k], float(self.spec.q[k]))
         value = float(w.sum() - left.sum())
         for _ in range(self.rounds if K > 1 else 0):  # coordinate descent (module docstring)
             for k in range(K):
+                found = self._best_path(cells, self._left(w, cells, here, moves, skip=k),
+                                        int(here[k]), k)
                 trial = moves.copy()
-                trial[k] = self._best_path(cells, self._left(w, cells, here, moves, skip=k),
-                                           int(here[k]), k)
+                trial[k] = found.moves
                 v = float(w.sum() - self._left(w, cells, here, trial).sum())
                 if v > value:
                     moves, value = trial, v
+                    first[k] = found.first_move_values
         self.planned_value = value
+        self.move_values = first
         return moves
 
     def plan(self, view: TeamView) -> np.ndarray:
         step = int(round(view.time * self.spec.horizon_steps))  # steps already taken
         left = self.spec.horizon_steps - step
         K = len(view.cells)
+        self.move_values = None
         if left <= 0:
             return np.zeros(K, dtype=np.int64)
         if self._moves is None or (self.replan_every is not None

@@ -68,7 +68,14 @@ def held_out_agreement(model, obs, actions, masks, idx: np.ndarray,
 
 
 def main(argv: list[str] | None = None) -> int:
-    from train.ppo import Args, _fit_to_teacher, check_args, make_train_env, use_threads
+    from train.ppo import (
+        Args,
+        TeacherData,
+        _fit_to_teacher,
+        check_args,
+        make_train_env,
+        use_threads,
+    )
 
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("args", help="a run's args.json")
@@ -110,8 +117,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for n in o.teams:
         train_idx = np.flatnonzero(team < n)
-        data = ({k: v[train_idx] for k, v in obs.items()}, actions[train_idx],
-                masks[train_idx], returns[train_idx])
+        data = TeacherData({k: v[train_idx] for k, v in obs.items()}, actions[train_idx],
+                           masks[train_idx], returns[train_idx])
         for e in o.epochs:
             model = fresh_model(a)
             t0 = time.perf_counter()

@@ -17,6 +17,7 @@ from agents.planner import (
     _beam_miss,
     _beam_potential,
     beam_path,
+    beam_search,
     look_ahead_kernel,
     path_value,
 )
@@ -59,6 +60,69 @@ def test_wide_beam_finds_the_best_path(q):
         path.append(p)
     assert value == pytest.approx(path_value(cells, w, np.array(path), q), abs=1e-12)
     assert value == pytest.approx(_best_by_brute_force(cells, w, 5, dest, q), abs=1e-12)
+
+
+def test_first_move_values_are_the_best_path_of_each_first_move():
+    """``beam_search``: with a beam wider than the number of paths, each first move's value
+    is the best of a brute force over the paths that start with it; its maximum is the
+    value of the path returned, which is ``beam_path``'s."""
+    rng = np.random.default_rng(4)
+    nx = ny = 4
+    C, H, N, q = nx * ny, 3, 30, 0.7
+    dest = move_destinations(nx, ny)
+    cells = np.where(rng.random((H, N)) < 0.1, C, rng.integers(0, C, (H, N)))
+    w = rng.random(N)
+    w /= w.sum()
+    here = 0  # a corner: moves off the grid stay, so some first moves tie exactly
+    found = beam_search(cells, w, here, dest, (ny, nx), q, width=9**H, per_cell=9**H)
+    for m in range(9):
+        first = dest[here, m]
+        best = max(path_value(cells, w, np.array([first, *_cells_of(dest, first, seq)]), q)
+                   for seq in itertools.product(range(9), repeat=H - 1))
+        assert found.first_move_values[m] == pytest.approx(best, abs=1e-12)
+    assert found.first_move_values.max() == found.value
+    assert found.first_move_values[found.moves[0]] == found.value
+    moves, value = beam_path(cells, w, here, dest, (ny, nx), q, width=9**H, per_cell=9**H)
+    assert np.array_equal(moves, found.moves) and value == found.value
+    narrow = beam_search(cells, w, here, dest, (ny, nx), q, width=2, per_cell=1)
+    kept = np.isfinite(narrow.first_move_values)
+    assert 1 <= kept.sum() <= 2 and narrow.first_move_values.max() == narrow.value
+
+
+def _cells_of(dest, start, moves):
+    out, pos = [], start
+    for m in moves:
+        pos = dest[pos, m]
+        out.append(pos)
+    return out
+
+
+@pytest.mark.parametrize("n_sonars", [1, 2])
+def test_move_values_are_those_of_the_plan_made_this_step(n_sonars):
+    """``move_values``: after a step that began a plan, each sonar's value of every first
+    move, highest at the move played (with one sonar, at the plan's value); None after a
+    step that played an older plan's move. ``replan_every=1``: every step's."""
+    env = (SubSearchEnv(scenario="benchmark") if n_sonars == 1
+           else parallel_env(n_sonars=2, scenario="benchmark"))
+    for R in (None, 1):
+        obs, _ = env.reset(seed=5)
+        pl = make_policy("planner", env=env, replan_every=R)
+        pl.reset(seed=2)
+        for step in range(4):
+            act = pl.act(obs, {})
+            acts = [act] if n_sonars == 1 else [act[a] for a in env.possible_agents]
+            if R is None and step > 0:
+                assert pl.move_values is None
+            else:
+                V = pl.move_values
+                assert V.shape == (n_sonars, 9)
+                assert all(V[k, m] == V[k].max() for k, m in enumerate(acts))
+                if n_sonars == 1:
+                    assert V[0].max() == pytest.approx(pl.planned_value, abs=1e-12)
+            obs, _, term, trunc, _ = env.step(act)
+            if (term or trunc) if n_sonars == 1 else not env.agents:
+                break
+        assert step == 3  # (the target is not found this early on this seed)
 
 
 def test_compiled_beam_step_equals_its_numpy_formulas():

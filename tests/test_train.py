@@ -179,7 +179,7 @@ def test_behaviour_cloning_warm_start_imitates_greedy(tmp_path, monkeypatch):
 
     a = _args(tmp_path / "bc", bc_steps=512, bc_epochs=3, total_timesteps=512,
               set=SHORT + ["forecast_steps=2"])
-    obs, actions, masks, returns = teacher_rollouts(a, 256)
+    obs, actions, masks, returns = teacher_rollouts(a, 256)[:4]
     assert len(actions) == 256 and set(obs) >= {"belief", "forecast", "position"}
     assert masks[np.arange(256), actions].all() and np.isfinite(returns).all()
     res = train(a)
@@ -242,7 +242,7 @@ def test_team_behaviour_cloning_takes_the_team_teachers_joint_actions(tmp_path):
     sets = SHORT + ["agent_index=true"]
     a = _args(tmp_path / "bc-team", sonars=3, num_envs=2, bc_steps=72, bc_epochs=2,
               total_timesteps=96, set=sets)
-    obs, actions, masks, returns = teacher_rollouts(a, 72)
+    obs, actions, masks, returns = teacher_rollouts(a, 72)[:4]
     assert len(actions) == 72 and obs["agent"].shape == (72, 3)
     np.testing.assert_array_equal(obs["agent"][:3], np.eye(3))
     # team 0 (slots 0-2) plays the parallel env's episode of its seed, greedy's joint plan
@@ -298,7 +298,7 @@ def test_dagger_rolls_in_the_clone_and_labels_with_the_teacher_from_there(tmp_pa
               set=SHORT + ["forecast_steps=1"])
     torch.manual_seed(3)
     net = SearchActorCritic(settings_for(make_train_env(a)[0])).eval()
-    obs, actions, masks, returns = dagger_rollouts(net, a, 0)
+    obs, actions, masks, returns = dagger_rollouts(net, a, 0)[:4]
     seeds, switch = dagger_starts(a, 0, 12)
     assert switch.max() > 0  # a roll-in by the clone happened (uniform over 12 steps)
     env = SubSearchEnv(scenario="benchmark", horizon_steps=12, forecast_steps=1)
@@ -375,7 +375,7 @@ def test_teacher_agreement_script_counts_the_networks_own_moves(run, tmp_path):
     spec = importlib.util.spec_from_file_location("teacher_agreement", path)
     script = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(script)
-    obs, _, masks, _ = teacher_rollouts(_args(tmp_path / "t"), 64)
+    obs, _, masks, _ = teacher_rollouts(_args(tmp_path / "t"), 64)[:4]
     net, _ = load_network(run.policy)
     with torch.no_grad():
         own = net.act(observation_tensors(obs, batch=True), torch.as_tensor(masks)).numpy()
@@ -691,7 +691,7 @@ def test_bc_planner_settings_reach_the_planner_and_the_cache_key(tmp_path, monke
 
     monkeypatch.setattr(agents, "make_policy", spy)
     a = _args(tmp_path / "r", sonars=sonars, num_envs=2, bc_policy="planner", **{field: value})
-    obs, actions, masks, _ = teacher_rollouts(a, 32)
+    obs, actions, masks, _ = teacher_rollouts(a, 32)[:4]
     assert built and all(b == ("planner", value) for b in built)
     assert masks[np.arange(len(actions)), actions].all()
     assert _teacher_key(a)[field] == value
@@ -723,7 +723,7 @@ def test_pending_moves_probe_features_and_turn_play(tmp_path):
     assert np.flatnonzero(f[5]).tolist() == [0, 17]
 
     a = _args(tmp_path / "p", sonars=3, num_envs=2, set=SHORT + ["agent_index=true"])
-    obs, actions, masks, _ = teacher_rollouts(a, 72)
+    obs, actions, masks, _ = teacher_rollouts(a, 72)[:4]
     plain = script.fit_clone(obs, actions, masks, script.clone_settings(obs, 16, False), 1,
                              0, log=lambda s: None)
     obs["pending"] = script.pending_features(actions.reshape(-1, 3))
@@ -788,3 +788,112 @@ def test_averaging_probe_groups(tmp_path, capsys):
                         "--episodes", "3", "--eval-seed", "1"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert len(lines) == 2 and "minus the first group" in lines[1]
+
+
+def test_soft_labels_share_equal_values_and_drop_what_the_beam_dropped():
+    """train.ppo.soft_labels: a softmax of value / T over the allowed moves with a value;
+    moves of equal value share it, dropped (-inf) and masked moves get 0; a row with no
+    allowed value is an error, not a NaN."""
+    from train.ppo import soft_labels
+
+    v = np.full((1, 9), -np.inf)
+    v[0, :5] = [0.5, 0.5, 0.2, 0.9, 0.5]
+    mask = np.ones((1, 9), dtype=bool)
+    mask[0, 3] = False  # the best value, on a masked move
+    p = soft_labels(v, mask, 0.1)[0]
+    assert p.dtype == np.float32 and p.sum() == pytest.approx(1.0, abs=1e-6)
+    assert p[0] == p[1] == p[4] and p[2] / p[0] == pytest.approx(np.exp(-3.0), rel=1e-5)
+    assert p[3] == 0.0 and (p[5:] == 0.0).all()
+    np.testing.assert_allclose(soft_labels(v, mask, 1e-9)[0], [1 / 3, 1 / 3, 0, 0, 1 / 3,
+                                                               0, 0, 0, 0], atol=1e-7)
+    with pytest.raises(ValueError, match="row 1 has no allowed move"):
+        soft_labels(np.vstack([v, v]), np.vstack([mask, np.arange(9) == 6]), 0.1)
+
+
+def test_soft_label_clone_fits_the_planners_values_of_each_state(tmp_path):
+    """--bc-soft-labels T: the planner replanning at every step records the value of every
+    move (highest at the move it played), in the teacher's data, its DAgger rounds and the
+    cache; the fit's cross-entropy is to their soft labels, which for a one-hot row is the
+    hard label's. Checked: T >= 0, the planner, replan 1, and a cache with the values."""
+    from sb3_contrib import MaskablePPO
+
+    import train.ppo as ppo
+    from agents.networks import SearchActorCritic
+    from agents.sb3_features import policy_kwargs, settings_for
+
+    a = _args(tmp_path / "soft", sonars=2, num_envs=2, bc_policy="planner",
+              bc_planner_replan=1, bc_soft_labels=0.01, batch_size=32, bc_steps=64,
+              dagger_episodes=2, bc_data=str(tmp_path / "soft.npz"))
+    ppo.check_args(a)
+    data = ppo.teacher_data(a)  # played and cached
+    V = data.move_values
+    assert V.shape == (len(data.actions), 9) and V.dtype == np.float32
+    assert (V[np.arange(len(V)), data.actions] == V.max(1)).all()
+    again = ppo.teacher_data(a)  # read back
+    np.testing.assert_array_equal(again.move_values, V)
+    assert ppo.teacher_data(dataclasses.replace(a, bc_soft_labels=0.0)).move_values is None
+    raw, venv = ppo.make_train_env(a)
+    torch.manual_seed(0)
+    new = ppo.dagger_rollouts(SearchActorCritic(settings_for(raw)).eval(), a, 0)
+    assert (new.move_values[np.arange(len(new.actions)), new.actions]
+            == new.move_values.max(1)).all()
+    model = MaskablePPO("MultiInputPolicy", venv, n_steps=8, batch_size=32, seed=0,
+                        policy_kwargs=policy_kwargs(settings=settings_for(raw)), device="cpu")
+    seen = []
+    outputs = ppo._policy_outputs
+
+    def spy(policy, ob, label, masks):
+        seen.append(label.numpy().copy())
+        return outputs(policy, ob, label, masks)
+
+    ppo._policy_outputs = spy
+    try:
+        stats = ppo._fit_to_teacher(model, a, data, 1, 1e-3, np.random.default_rng(0), None,
+                                    "fit")
+    finally:
+        ppo._policy_outputs = outputs
+    assert np.isfinite(stats["bc/policy_loss"]) and 0.0 <= stats["bc/agreement"] <= 1.0
+    rows = {r.tobytes() for r in ppo.soft_labels(V, data.masks, a.bc_soft_labels)}
+    assert len(seen) == 2 and all(lab.shape == (32, 9) and {r.tobytes() for r in lab} <= rows
+                                  for lab in seen)
+    ob = {k: torch.as_tensor(v[:32]) for k, v in data.obs.items()}
+    act = torch.as_tensor(data.actions[:32])
+    with torch.no_grad():
+        hard = outputs(model.policy, ob, act, data.masks[:32])[1]
+        one_hot = outputs(model.policy, ob, torch.nn.functional.one_hot(act, 9).float(),
+                          data.masks[:32])[1]
+    torch.testing.assert_close(one_hot, hard)
+    stats = ppo.behaviour_clone(model, dataclasses.replace(a, dagger_rounds=1, bc_epochs=1,
+                                                           dagger_epochs=1, eval_every=0))
+    assert stats["bc/dagger_samples"] > 0 and np.isfinite(stats["bc/policy_loss"])
+    plain = dataclasses.replace(a, bc_soft_labels=0.0, bc_data=str(tmp_path / "hard.npz"))
+    ppo.teacher_data(plain)  # a cache of the same key without the values
+    with pytest.raises(ValueError, match="holds no planner values"):
+        ppo.teacher_data(dataclasses.replace(plain, bc_soft_labels=0.01))
+    for bad, match in ((dict(bc_soft_labels=-0.1), "bc_soft_labels=-0.1"),
+                       (dict(bc_soft_labels=float("nan")), "bc_soft_labels=nan"),
+                       (dict(bc_soft_labels=True), "bc_soft_labels=True"),
+                       (dict(bc_planner_replan=2), "bc_planner_replan=1"),
+                       (dict(bc_policy="greedy", bc_planner_replan=0), "bc_policy='planner'")):
+        with pytest.raises(ValueError, match=match):
+            ppo.check_args(dataclasses.replace(a, **bad))
+
+
+def test_no_ortho_init_keeps_pytorchs_default_initialisation(tmp_path):
+    """--no-ortho-init: the new network keeps each layer's PyTorch initialisation (SB3's
+    default re-draws them orthogonal, the policy head at gain 0.01); the card's command
+    records the flag."""
+    from train.ppo import _argv_of, make_train_env, new_model
+
+    a = _args(tmp_path / "o")
+    raw, venv = make_train_env(a)
+    torch.manual_seed(0)
+    on = new_model(a, raw, venv).policy
+    torch.manual_seed(0)
+    off = new_model(dataclasses.replace(a, ortho_init=False), raw, venv).policy
+    assert on.ortho_init and not off.ortho_init
+    fan_in = off.action_net.weight.shape[1]
+    assert on.action_net.weight.abs().max() <= 0.01 + 1e-6  # orthogonal rows of norm 0.01
+    assert off.action_net.weight.abs().max() > 0.5 / fan_in**0.5  # uniform in +-1/sqrt(fan_in)
+    assert "--no-ortho-init" in _argv_of(dataclasses.replace(a, ortho_init=False))
+    assert "--no-ortho-init" not in _argv_of(a)

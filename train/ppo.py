@@ -38,7 +38,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -108,6 +108,11 @@ class Args:
     net: list[str] = field(default_factory=list)
     """Network setting KEY=VALUE of agents.networks.NetworkSettings (e.g. crop=15,
     encoder=mlp, coarse=8, features_dim=256, pi_hidden=[128])."""
+    ortho_init: bool = True
+    """Initialise a new network as SB3 does (orthogonal weights: gain sqrt(2) in the body,
+    0.01 on the policy head, 1 on the value head); --no-ortho-init: PyTorch's default
+    initialisation of each layer. A network first fitted to a teacher (--bc-steps) fits it
+    closer from the latter (session 16, docs/training.md)."""
     checkpoint_every: int = 100_000
     """Write checkpoint.zip every this many agent steps."""
     eval_every: int = 50_000
@@ -141,6 +146,13 @@ class Args:
     steps (agents.planner, its ``replan_every``), so that each sample's move is the plan
     made from that state or at most R - 1 steps before; 0: one plan an episode, the
     planner's default. Costs about H / (2 R) times the planner's play."""
+    bc_soft_labels: float = 0.0
+    """Temperature T > 0 of soft labels (needs --bc-policy planner --bc-planner-replan 1):
+    the clone fits, for each sample, the softmax over the moves of v / T, v the planner's
+    value of each first move in the plan made from that state (the probability that the
+    best path its beam kept starting with that move finds the target; moves the beam
+    dropped get 0), instead of the one move it played. Moves of equal value then share the
+    label, which the beam's order of moves otherwise decides. 0: the move (hard labels)."""
     bc_epochs: int = 8
     """Passes over the greedy data in the behaviour cloning stage."""
     bc_learning_rate: float = 1e-3
@@ -270,6 +282,15 @@ def check_args(a: Args) -> None:
             raise ValueError(f"{name}={v!r} is outside the allowed range [0, inf)")
         if v and a.bc_policy != "planner":
             raise ValueError(f"{name}={v!r} needs bc_policy='planner', not {a.bc_policy!r}")
+    t = a.bc_soft_labels
+    if isinstance(t, bool) or not isinstance(t, (int, float)) or not (math.isfinite(t)
+                                                                       and t >= 0):
+        raise ValueError(f"bc_soft_labels={t!r} is outside the allowed range [0, inf) (0: "
+                         "hard labels)")
+    if t and (a.bc_policy != "planner" or a.bc_planner_replan != 1):
+        raise ValueError(f"bc_soft_labels={t!r} clones the values of the plan made at each "
+                         "state: it needs bc_policy='planner' and bc_planner_replan=1, not "
+                         f"{a.bc_policy!r} and {a.bc_planner_replan!r}")
 
 
 # ---------------------------------------------------------------------------------------
@@ -438,14 +459,30 @@ def teacher_actions(policy, obs: dict[str, np.ndarray], b: int, K: int) -> list[
     return [acts[n] for n in names]
 
 
-def teacher_rollouts(a: Args, n_steps: int) -> tuple[dict[str, np.ndarray], np.ndarray,
-                                                      np.ndarray, np.ndarray]:
+class TeacherData(NamedTuple):
+    """The teacher's samples, one row per agent step."""
+
+    obs: dict[str, np.ndarray]
+    """Every agent's observation."""
+    actions: np.ndarray
+    """(n,) the teacher's actions (K > 1: the team's joint plan)."""
+    masks: np.ndarray
+    """(n, n_actions) the action masks."""
+    returns: np.ndarray
+    """(n,) float32 discounted returns of the teacher's play."""
+    move_values: np.ndarray | None = None
+    """(n, n_actions) float32 the planner's value of each first move
+    (``PlannerPolicy.move_values``), recorded for ``--bc-soft-labels``; None otherwise."""
+
+
+def teacher_rollouts(a: Args, n_steps: int) -> TeacherData:
     """Play the teacher ``a.bc_policy`` (default greedy, :mod:`agents.greedy`) for about
     ``n_steps`` agent steps on ``a.num_envs`` training streams (teams when K > 1; seeds in
     the training range, a stream of their own), in the env PPO trains on: the observations
     of every agent, the teacher's actions (K > 1: the team's joint plan, e.g. greedy's
     assignment), the action masks and the discounted returns (``a.gamma``; an episode cut by
-    the end of the data is bootstrapped with 0). With ``a.bc_workers`` > 1 the streams are
+    the end of the data is bootstrapped with 0), and with ``a.bc_soft_labels`` the
+    planner's values of every move. With ``a.bc_workers`` > 1 the streams are
     played in that many processes, a contiguous share each, and joined in stream order:
     the same data as one process. A worker hands its share over in ``.npy`` files that this
     process maps, not through the pipe (a pickled share would be held twice on each side:
@@ -453,7 +490,7 @@ def teacher_rollouts(a: Args, n_steps: int) -> tuple[dict[str, np.ndarray], np.n
     T = max(1, math.ceil(n_steps / (a.num_envs * a.sonars)))
     shares = [s.tolist() for s in np.array_split(np.arange(a.num_envs), a.bc_workers)]
     if len(shares) == 1:
-        Obs, A, M, R, D = _teacher_play(a, T, shares[0])
+        Obs, play = _teacher_play(a, T, shares[0])
     else:
         import multiprocessing
         import tempfile
@@ -465,11 +502,14 @@ def teacher_rollouts(a: Args, n_steps: int) -> tuple[dict[str, np.ndarray], np.n
             with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn")) as pool:
                 dirs = [os.path.join(tmp, str(i)) for i in range(n)]
                 dirs = list(pool.map(_teacher_play, [a] * n, [T] * n, shares, dirs))
-            Obs, A, M, R, D = _join_shares(dirs)
-    G = discounted_returns(R, D, a.gamma)
-    n = A.size  # T x slots
+            Obs, play = _join_shares(dirs)
+    G = discounted_returns(play["rewards"], play["ends"], a.gamma)
+    n = play["actions"].size  # T x slots
     flat = {k: v.reshape(n, *v.shape[2:]) for k, v in Obs.items()}
-    return flat, A.reshape(n), M.reshape(n, -1), G.reshape(n).astype(np.float32)
+    values = play.get("move_values")
+    return TeacherData(flat, play["actions"].reshape(n), play["masks"].reshape(n, -1),
+                       G.reshape(n).astype(np.float32),
+                       None if values is None else values.reshape(n, -1))
 
 
 def _grown(v: np.ndarray, extra: np.ndarray) -> np.ndarray:
@@ -493,22 +533,20 @@ def _grown(v: np.ndarray, extra: np.ndarray) -> np.ndarray:
     return np.concatenate([v, extra])
 
 
-_SHARE = ("actions", "masks", "rewards", "ends")
-
-
-def _save_share(out: str, Obs: dict[str, np.ndarray], *arrays: np.ndarray) -> str:
-    """A worker's share of the teacher's play as ``.npy`` files in the new folder ``out``."""
+def _save_share(out: str, Obs: dict[str, np.ndarray], play: dict[str, np.ndarray]) -> str:
+    """A worker's share of the teacher's play (observations, and the other arrays by name)
+    as ``.npy`` files in the new folder ``out``."""
     os.makedirs(out)
     for k, v in Obs.items():
         np.save(os.path.join(out, f"obs.{k}.npy"), v)
-    for name, v in zip(_SHARE, arrays, strict=True):
-        np.save(os.path.join(out, f"{name}.npy"), v)
+    for name, v in play.items():
+        np.save(os.path.join(out, f"play.{name}.npy"), v)
     return out
 
 
-def _join_shares(dirs: list[str]) -> tuple:
+def _join_shares(dirs: list[str]) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """:func:`_save_share`'s folders joined along the slot axis (axis 1), in their order:
-    (Obs, actions, masks, rewards, ends). Each file is memory-mapped and copied into the
+    the observations and the other arrays, by name. Each file is memory-mapped and copied into the
     joined array, then unmapped, one at a time: the shares' pages are never all mapped
     beside the joined arrays."""
     def join(name: str) -> np.ndarray:
@@ -523,16 +561,18 @@ def _join_shares(dirs: list[str]) -> tuple:
             del share  # unmapped
         return out
 
-    names = sorted(f for f in os.listdir(dirs[0]) if f.startswith("obs."))
-    return ({f[4:-4]: join(f) for f in names}, *(join(f"{n}.npy") for n in _SHARE))
+    files = sorted(os.listdir(dirs[0]))
+    return tuple({f[len(prefix):-4]: join(f) for f in files if f.startswith(prefix)}
+                 for prefix in ("obs.", "play."))
 
 
 def _teacher_play(a: Args, T: int, streams: list[int], out: str | None = None):
     """``T`` steps of the teacher on the training streams ``streams`` (indices among
-    ``a.num_envs``): observations (T, slots, ...), actions, masks, rewards and episode ends
-    (T, slots), slots in stream order. ``out``: in a worker process of its own, which first
-    takes ``a.threads`` and writes the arrays to that folder (:func:`_save_share`),
-    returning its path."""
+    ``a.num_envs``): observations (T, slots, ...), and by name the actions, masks, rewards
+    and episode ends (T, slots), slots in stream order, and with ``a.bc_soft_labels`` the
+    planner's ``move_values`` (T, slots, n_actions). ``out``: in a worker process of its
+    own, which first takes ``a.threads`` and writes the arrays to that folder
+    (:func:`_save_share`), returning its path."""
     from agents import EnvSpec, make_policy
 
     if out is not None:  # a new process starts with the libraries' defaults
@@ -552,19 +592,24 @@ def _teacher_play(a: Args, T: int, streams: list[int], out: str | None = None):
     M = np.empty((T, slots, n_actions), dtype=bool)
     R = np.empty((T, slots))
     D = np.empty((T, slots), dtype=bool)
+    play = {"actions": A, "masks": M, "rewards": R, "ends": D}
+    if a.bc_soft_labels:
+        V = play["move_values"] = np.empty((T, slots, n_actions), dtype=np.float32)
     for t in range(T):
         for k in Obs:
             Obs[k][t] = obs[k]
         M[t] = mask
         for b in range(teams):
             A[t, b * K : (b + 1) * K] = teacher_actions(policies[b], obs, b, K)
+            if a.bc_soft_labels:
+                V[t, b * K : (b + 1) * K] = policies[b].move_values
         obs, mask, R[t], D[t], _ = step(A[t])
         for b in np.flatnonzero(D[t][::K]):
             policies[b].reset()
     env.close()
     if out is not None:
-        return _save_share(out, Obs, A, M, R, D)
-    return Obs, A, M, R, D
+        return _save_share(out, Obs, play)
+    return Obs, play
 
 
 def _planner_settings(a: Args) -> dict[str, int]:
@@ -595,7 +640,8 @@ def teacher_data(a: Args):
     """:func:`teacher_rollouts` of ``a.bc_steps`` steps, or, with ``a.bc_data``, the same
     data read from that ``.npz`` file (written atomically the first time). The file is
     plain arrays, loaded without pickle, and must have been written for the same
-    :func:`_teacher_key` settings."""
+    :func:`_teacher_key` settings (and hold the planner's values for ``--bc-soft-labels``,
+    which a cache written without them does not)."""
     path = Path(a.bc_data) if a.bc_data else None
     key = json.dumps(_teacher_key(a), sort_keys=True)
     if path is not None and path.is_file():
@@ -603,15 +649,21 @@ def teacher_data(a: Args):
             if str(z["key"]) != key:
                 raise ValueError(f"bc_data={str(path)!r} was written for other settings: "
                                  f"{z['key']} (these: {key})")
+            if a.bc_soft_labels and "move_values" not in z.files:
+                raise ValueError(f"bc_data={str(path)!r} holds no planner values: it was "
+                                 "written without bc_soft_labels, which is "
+                                 f"{a.bc_soft_labels!r} here (use another file)")
             obs = {k[4:]: z[k] for k in z.files if k.startswith("obs/")}
-            return obs, z["actions"], z["masks"], z["returns"]
-    obs, actions, masks, returns = teacher_rollouts(a, a.bc_steps)
+            return TeacherData(obs, z["actions"], z["masks"], z["returns"],
+                               z["move_values"] if a.bc_soft_labels else None)
+    data = teacher_rollouts(a, a.bc_steps)
     if path is not None:
         tmp = path.with_name(f".{path.name}.tmp.npz")
-        np.savez(tmp, key=np.array(key), actions=actions, masks=masks, returns=returns,
-                 **{f"obs/{k}": v for k, v in obs.items()})
+        extra = {} if data.move_values is None else {"move_values": data.move_values}
+        np.savez(tmp, key=np.array(key), actions=data.actions, masks=data.masks,
+                 returns=data.returns, **extra, **{f"obs/{k}": v for k, v in data.obs.items()})
         os.replace(tmp, path)
-    return obs, actions, masks, returns
+    return data
 
 
 DAGGER_SEED_TAG = 0xDA66E
@@ -629,8 +681,7 @@ def dagger_starts(a: Args, round_: int, horizon: int) -> tuple[list[int], np.nda
             np.minimum(f * horizon + u * (1.0 - f) * horizon, horizon - 1).astype(np.int64))
 
 
-def dagger_rollouts(net, a: Args, round_: int) -> tuple[dict[str, np.ndarray], np.ndarray,
-                                                        np.ndarray, np.ndarray]:
+def dagger_rollouts(net, a: Args, round_: int) -> TeacherData:
     """DAgger's data for round ``round_`` (a student roll-in, a teacher roll-out): the first
     episode of each of ``a.dagger_episodes`` new training streams (a stream of their own per
     round), ``a.num_envs`` at a time. In each, ``net`` (a
@@ -639,7 +690,7 @@ def dagger_rollouts(net, a: Args, round_: int) -> tuple[dict[str, np.ndarray], n
     ``a.bc_policy`` takes over (its ``reset()``: a policy that keeps a plan, the planner,
     plans again from the state the student left) and plays to the episode's end. The
     teacher's steps are the samples, as in :func:`teacher_rollouts` (observations, actions,
-    masks, discounted returns)."""
+    masks, discounted returns, and with ``a.bc_soft_labels`` the planner's values)."""
     import torch
 
     from agents import EnvSpec, make_policy
@@ -661,6 +712,7 @@ def dagger_rollouts(net, a: Args, round_: int) -> tuple[dict[str, np.ndarray], n
         live = np.ones(n, dtype=bool)
         rows: list[tuple] = []
         t = 0
+        values = np.zeros((n * K, mask.shape[1]), dtype=np.float32)
         while live.any():
             with torch.no_grad():
                 acts = net.act(observation_tensors(obs, batch=True),
@@ -670,20 +722,24 @@ def dagger_rollouts(net, a: Args, round_: int) -> tuple[dict[str, np.ndarray], n
                 if t == switch[b]:
                     teachers[b].reset()  # take over from here
                 acts[b * K : (b + 1) * K] = teacher_actions(teachers[b], obs, b, K)
+                if a.bc_soft_labels:
+                    values[b * K : (b + 1) * K] = teachers[b].move_values
             sel = np.repeat(teach, K)
-            rows.append(({k: v[sel] for k, v in obs.items()}, acts[sel], mask[sel], sel))
+            rows.append(({k: v[sel] for k, v in obs.items()}, acts[sel], mask[sel], sel,
+                         values[sel]))
             obs, mask, r, done, _ = step(acts)
             rows[-1] += (r, done)
             live &= ~done[::K]
             t += 1
         env.close()
-        G = discounted_returns(np.stack([row[4] for row in rows]),
-                               np.stack([row[5] for row in rows]), a.gamma)
-        parts += [(row[0], row[1], row[2], G[i][row[3]]) for i, row in enumerate(rows)]
+        G = discounted_returns(np.stack([row[5] for row in rows]),
+                               np.stack([row[6] for row in rows]), a.gamma)
+        parts += [(row[0], row[1], row[2], G[i][row[3]], row[4]) for i, row in enumerate(rows)]
     obs = {k: np.concatenate([p[0][k] for p in parts]).astype(np.float32) for k in parts[0][0]}
-    return (obs, np.concatenate([p[1] for p in parts]).astype(np.int64),
-            np.concatenate([p[2] for p in parts]).astype(bool),
-            np.concatenate([p[3] for p in parts]).astype(np.float32))
+    return TeacherData(obs, np.concatenate([p[1] for p in parts]).astype(np.int64),
+                       np.concatenate([p[2] for p in parts]).astype(bool),
+                       np.concatenate([p[3] for p in parts]).astype(np.float32),
+                       np.concatenate([p[4] for p in parts]) if a.bc_soft_labels else None)
 
 
 def behaviour_clone(model, a: Args, log=None) -> dict[str, Any]:
@@ -702,7 +758,7 @@ def behaviour_clone(model, a: Args, log=None) -> dict[str, Any]:
     rng = np.random.default_rng(a.seed)
     stats = _fit_to_teacher(model, a, data, a.bc_epochs, a.bc_learning_rate, rng, log,
                             "behaviour cloning")
-    stats["bc/samples"] = float(len(data[1]))
+    stats["bc/samples"] = float(len(data.actions))
     history = []
     for r in range(a.dagger_rounds):
         if a.eval_every:  # the clone before this round (PPO's start validates the last)
@@ -712,15 +768,16 @@ def behaviour_clone(model, a: Args, log=None) -> dict[str, Any]:
                 log(f"validation before DAgger round {r + 1}: {res}")
         new = dagger_rollouts(_sb3_network(model), a, r)
         if log is not None:
-            log(f"DAgger round {r + 1}/{a.dagger_rounds}: {len(new[1])} teacher samples from "
-                "the clone's states")
-        data = ({k: _grown(v, new[0][k]) for k, v in data[0].items()},
-                *(_grown(x, y) for x, y in zip(data[1:], new[1:], strict=True)))
+            log(f"DAgger round {r + 1}/{a.dagger_rounds}: {len(new.actions)} teacher samples "
+                "from the clone's states")
+        data = TeacherData({k: _grown(v, new.obs[k]) for k, v in data.obs.items()},
+                           *(None if x is None else _grown(x, y)
+                             for x, y in zip(data[1:], new[1:], strict=True)))
         stats = {**_fit_to_teacher(model, a, data, a.dagger_epochs,
                                    a.dagger_learning_rate or a.bc_learning_rate, rng, log,
                                    f"DAgger round {r + 1}"),
                  "bc/samples": stats["bc/samples"],
-                 "bc/dagger_samples": float(len(data[1])) - stats["bc/samples"]}
+                 "bc/dagger_samples": float(len(data.actions)) - stats["bc/samples"]}
     if history:
         stats["bc/validation_before_rounds"] = history
     return stats
@@ -743,8 +800,10 @@ def augmentations(a: Args, obs: dict[str, np.ndarray], masks: np.ndarray) -> lis
 
 def _fit_to_teacher(model, a: Args, data, epochs: int, lr: float, rng, log,
                     what: str) -> dict[str, float]:
-    """``epochs`` passes of the cross-entropy + value fit over ``data`` (obs, actions, masks,
-    returns) in shuffled minibatches, the learning rate starting at ``lr`` and following
+    """``epochs`` passes of the cross-entropy + value fit over ``data``
+    (:class:`TeacherData`; with ``a.bc_soft_labels`` the cross-entropy to the
+    :func:`soft_labels` of its planner values, else to its actions) in shuffled
+    minibatches, the learning rate starting at ``lr`` and following
     ``a.bc_schedule`` (left at ``lr`` after), each minibatch under a random symmetry of
     the grid with ``a.bc_augment`` (:mod:`agents.symmetry`), torch on ``a.bc_threads``
     threads; the last epoch's mean losses and agreement (of each minibatch before its
@@ -753,7 +812,8 @@ def _fit_to_teacher(model, a: Args, data, epochs: int, lr: float, rng, log,
 
     from agents.networks import set_symmetrise
 
-    obs, actions, masks, returns = data
+    obs, actions, masks, returns, values = data
+    soft = bool(a.bc_soft_labels)
     n = len(actions)
     symmetries = augmentations(a, obs, masks)
     policy = model.policy
@@ -779,15 +839,18 @@ def _fit_to_teacher(model, a: Args, data, epochs: int, lr: float, rng, log,
                         g["lr"] = lr * 0.5 * (1.0 + math.cos(math.pi * done))
                 idx = order[start : start + a.batch_size]
                 ob, act, mask = {k: v[idx] for k, v in obs.items()}, actions[idx], masks[idx]
+                target = soft_labels(values[idx], mask, a.bc_soft_labels) if soft else None
                 if symmetries:
                     sym = symmetries[int(rng.integers(len(symmetries)))]
                     ob, act, mask = sym.observations(ob), sym.actions(act), sym.masks(mask)
+                    target = None if target is None else sym.masks(target)
                 ob = {k: torch.as_tensor(v) for k, v in ob.items()}
                 act = torch.as_tensor(act)
-                values, log_prob, choice = _policy_outputs(
-                    policy, ob, act, mask if maskable else None)
-                pi_loss = -log_prob.mean()
-                v_loss = torch.nn.functional.mse_loss(values.flatten(),
+                value, log_lik, choice = _policy_outputs(
+                    policy, ob, act if target is None else torch.as_tensor(target),
+                    mask if maskable else None)
+                pi_loss = -log_lik.mean()
+                v_loss = torch.nn.functional.mse_loss(value.flatten(),
                                                       torch.as_tensor(returns[idx]))
                 loss = pi_loss + a.vf_coef * v_loss
                 policy.optimizer.zero_grad()
@@ -811,10 +874,12 @@ def _fit_to_teacher(model, a: Args, data, epochs: int, lr: float, rng, log,
     return stats
 
 
-def _policy_outputs(policy, ob, act, masks):
+def _policy_outputs(policy, ob, label, masks):
     """One forward pass of an SB3 (Maskable)ActorCriticPolicy: the values, the log-likelihood
-    of ``act`` and the most likely action (what ``evaluate_actions`` and a second
-    ``get_distribution`` pass would give; ``masks`` None for plain PPO)."""
+    of ``label`` and the most likely action (what ``evaluate_actions`` and a second
+    ``get_distribution`` pass would give; ``masks`` None for plain PPO). ``label``: (N,)
+    actions, or (N, n_actions) soft labels, whose log-likelihood is the sum of each
+    action's log-probability weighted by its label (minus the cross-entropy)."""
     import torch
 
     features = policy.extract_features(ob)
@@ -826,9 +891,26 @@ def _policy_outputs(policy, ob, act, masks):
     dist = policy._get_action_dist_from_latent(latent_pi)
     if masks is not None:
         dist.apply_masking(masks)
+    log_probs = dist.distribution.logits  # normalised (a masked move: about -1e8)
     with torch.no_grad():
-        choice = dist.distribution.logits.argmax(-1)
-    return policy.value_net(latent_vf), dist.log_prob(act), choice
+        choice = log_probs.argmax(-1)
+    log_lik = (label * log_probs).sum(-1) if label.dim() == 2 else dist.log_prob(label)
+    return policy.value_net(latent_vf), log_lik, choice
+
+
+def soft_labels(values: np.ndarray, masks: np.ndarray, temperature: float) -> np.ndarray:
+    """(n, n_actions) float32 targets of ``--bc-soft-labels``: each row the softmax of the
+    planner's ``values`` / ``temperature`` over the allowed moves with a value (a move its
+    beam dropped, -inf, or masked gets 0). Moves of equal value share the row equally; as
+    the temperature falls, the row tends to them alone."""
+    v = np.where(masks & np.isfinite(values), values.astype(np.float64), -np.inf)
+    top = v.max(1, keepdims=True)
+    if not np.isfinite(top).all():
+        bad = int(np.flatnonzero(~np.isfinite(top[:, 0]))[0])
+        raise ValueError(f"move_values row {bad} has no allowed move with a value "
+                         f"(values {values[bad].tolist()}, mask {masks[bad].tolist()})")
+    z = np.exp((v - top) / temperature)
+    return (z / z.sum(1, keepdims=True)).astype(np.float32)
 
 
 def init_from(model, path: str) -> list[str]:
@@ -1087,7 +1169,7 @@ def new_model(a: Args, raw_env, venv, tensorboard_log: str | None = None):
         ent_coef=a.ent_coef,
         vf_coef=a.vf_coef,
         max_grad_norm=a.max_grad_norm,
-        policy_kwargs=policy_kwargs(settings=settings),
+        policy_kwargs={**policy_kwargs(settings=settings), "ortho_init": a.ortho_init},
         tensorboard_log=tensorboard_log,
         device="cpu",
         verbose=0,
