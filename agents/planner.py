@@ -29,6 +29,9 @@ of the planner's own play (session 15, ``scripts/replan_probe.py``: 1,000 episod
 777, K = 4: 78.6% open-loop, 78.5% with R = 4 at 2.6x the time, 79.2% with R = 1 at 8.5x)
 but gives each state the move of a plan made there, which a clone of it (``subsearch train
 --bc-planner-replan R``) sees.
+Each beam search also gives the value of every first move (``beam_search``: the best path
+its final beam holds that starts with it), and ``move_values`` those of the plan made at
+the current step, which ``subsearch train --bc-soft-labels`` clones instead of the move.
 The settings were chosen on seeds 777 (40 episodes, 2026-12-17): width 64 gives the same
 value as 256 and 1,024 within 0.05 pp. A step's sums are compiled (numba, plain IEEE sums in a
 fixed order, so the same on every machine; session 11): 2.2x faster than the numpy they
