@@ -144,24 +144,6 @@ def _rank_in_group(groups: np.ndarray) -> np.ndarray:
     return rank
 
 
-def beam_path(
-    cells: np.ndarray,
-    weights: np.ndarray,
-    here: int,
-    dest: np.ndarray,
-    shape: tuple[int, int],
-    q: float,
-    width: int = 64,
-    per_cell: int = 4,
-    alpha: float = 0.1,
-) -> tuple[np.ndarray, float]:
-    """Beam search for the path of moves from cell ``here`` that finds the most weight
-    (module docstring). ``dest`` (C, 9): the cell each move leads to; ``shape`` (ny, nx).
-    Returns the (H,) moves and the path's probability of finding the target."""
-    found = beam_search(cells, weights, here, dest, shape, q, width, per_cell, alpha)
-    return found.moves, found.value
-
-
 class BeamResult(NamedTuple):
     """What :func:`beam_search` found."""
 
@@ -171,7 +153,8 @@ class BeamResult(NamedTuple):
     """Its probability of finding the target."""
     first_move_values: np.ndarray
     """(9,) for each first move, the best value among the final beam's paths that start
-    with it; -inf for a move whose every path the beam dropped. Its maximum is ``value``."""
+    with it; -inf for a move whose every path the beam dropped. Its maximum is ``value``
+    (H >= 1)."""
 
 
 def beam_search(
@@ -185,7 +168,10 @@ def beam_search(
     per_cell: int = 4,
     alpha: float = 0.1,
 ) -> BeamResult:
-    """:func:`beam_path`, with the value of each first move the final beam holds."""
+    """Beam search for the path of moves from cell ``here`` that finds the most weight
+    (module docstring). ``dest`` (C, 9): the cell each move leads to; ``shape`` (ny, nx).
+    Returns the (H,) moves, the path's probability of finding the target and each first
+    move's value (:class:`BeamResult`)."""
     ny, nx = shape
     C = ny * nx
     kernel = look_ahead_kernel(ny, nx)
@@ -215,6 +201,12 @@ def beam_search(
     if H:
         np.maximum.at(first, moves[:, 0], value)
     return BeamResult(moves[best], float(value[best]), first)
+
+
+def beam_path(*args: Any, **kwargs: Any) -> tuple[np.ndarray, float]:
+    """:func:`beam_search`'s path and its value alone (the same arguments)."""
+    found = beam_search(*args, **kwargs)
+    return found.moves, found.value
 
 
 class PlannerPolicy(SearchPolicy):
