@@ -111,8 +111,9 @@ class Args:
     ortho_init: bool = True
     """Initialise a new network as SB3 does (orthogonal weights: gain sqrt(2) in the body,
     0.01 on the policy head, 1 on the value head); --no-ortho-init: PyTorch's default
-    initialisation of each layer. A network first fitted to a teacher (--bc-steps) fits it
-    closer from the latter (session 16, docs/training.md)."""
+    initialisation of each layer, from which a fit to a teacher (--bc-steps) gets closer to
+    it (session 16: 73.0% against 72.4% agreement with the team planner on the same
+    samples; docs/training.md)."""
     checkpoint_every: int = 100_000
     """Write checkpoint.zip every this many agent steps."""
     eval_every: int = 50_000
