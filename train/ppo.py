@@ -814,7 +814,8 @@ def _fit_to_teacher(model, a: Args, data, epochs: int, lr: float, rng, log,
     from agents.networks import set_symmetrise
 
     obs, actions, masks, returns, values = data
-    soft = bool(a.bc_soft_labels)
+    # the soft labels of every sample, once for the whole fit (each row is its own softmax)
+    targets = soft_labels(values, masks, a.bc_soft_labels) if a.bc_soft_labels else None
     n = len(actions)
     symmetries = augmentations(a, obs, masks)
     policy = model.policy
@@ -840,7 +841,7 @@ def _fit_to_teacher(model, a: Args, data, epochs: int, lr: float, rng, log,
                         g["lr"] = lr * 0.5 * (1.0 + math.cos(math.pi * done))
                 idx = order[start : start + a.batch_size]
                 ob, act, mask = {k: v[idx] for k, v in obs.items()}, actions[idx], masks[idx]
-                target = soft_labels(values[idx], mask, a.bc_soft_labels) if soft else None
+                target = None if targets is None else targets[idx]
                 if symmetries:
                     sym = symmetries[int(rng.integers(len(symmetries)))]
                     ob, act, mask = sym.observations(ob), sym.actions(act), sym.masks(mask)
