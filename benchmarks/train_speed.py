@@ -4,7 +4,7 @@ Prints env-steps/s of whole PPO iterations (rollout + update, SB3's own loop) fo
 
 * ours: the PPO stage of a model card's run (``--card``; default: the shipped single-sonar
   policy's, ``agents/pretrained/ppo-benchmark.json``): its env options, network and PPO
-  settings (its ``training.args``), built by ``train.ppo.make_train_env`` and
+  settings (its ``training.args``), built by ``train.play.make_train_env`` and
   ``train.ppo.new_model`` as ``subsearch train`` builds them; ``--card default``: the
   defaults of :class:`train.ppo.Args` (MaskablePPO, the default network, 64 envs, n_steps
   64, batch 1024, 4 epochs);
@@ -59,7 +59,8 @@ def main() -> None:
     from stable_baselines3.common.env_util import make_vec_env
 
     from agents.ppo import pretrained_path
-    from train.ppo import Args, make_train_env, new_model
+    from train.play import make_train_env
+    from train.ppo import Args, new_model
 
     torch.set_num_threads(args.threads)
     numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))

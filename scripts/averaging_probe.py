@@ -12,7 +12,7 @@ logits are averaged (the mean of the members' log-probabilities: each member's
 log-softmax differs from its logits by one number per row, so the argmax and the softmax
 are the same); a file ending in ``@1`` plays a dihedral network on its first frame only
 (its heads' average over the 8 frames switched off). Every group plays the first episode of
-each of ``--episodes`` validation seeds of ``--eval-seed`` (``train.ppo.validation_seeds``:
+each of ``--episodes`` validation seeds of ``--eval-seed`` (``train.play.validation_seeds``:
 never training episodes), deterministic and masked, in one batch. Printed: each group's
 success rate and its paired difference from the first group's [95% bootstrap CI].
 """
@@ -68,7 +68,7 @@ def play(nets: list, a, seeds: list[int]) -> np.ndarray:
     """(len(seeds),) bool: the first episode of each seed found the target."""
     import torch
 
-    from train.ppo import first_episodes
+    from train.play import first_episodes
 
     with torch.no_grad():
         return first_episodes(lambda obs, mask: group_moves(nets, obs, mask), a, seeds)[0]
@@ -86,7 +86,8 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from train.evaluate import paired_text
-    from train.ppo import Args, validation_seeds
+    from train.play import validation_seeds
+    from train.ppo import Args
 
     torch.set_num_threads(2)
     card = json.loads(Path(o.args).read_text())

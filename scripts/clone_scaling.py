@@ -10,7 +10,7 @@ passes it is fitted on: held-out agreement by episode phase.
 was cloned from (sample i is step i // S of slot i % S, S = streams x sonars; a team is one
 stream's K slots). The last ``--held-out`` teams are set aside; for every ``--teams`` N and
 ``--epochs`` E a fresh network is fitted to the first N teams for E passes
-(``train.ppo._fit_to_teacher``, as ``subsearch train`` fits its clone), then its moves on the
+(``train.cloning._fit_to_teacher``, as ``subsearch train`` fits its clone), then its moves on the
 held-out teams' states are compared with the teacher's, by the episode step of the state.
 Same pass count, more teams: what more data buys; same teams, more passes: what more fitting
 buys. A teacher whose moves depend on more than the state (the planner's plan) caps the
@@ -42,7 +42,8 @@ def fresh_model(a):
     parameters drawn from ``a.seed``."""
     from stable_baselines3.common.utils import set_random_seed
 
-    from train.ppo import make_train_env, new_model
+    from train.play import make_train_env
+    from train.ppo import new_model
 
     set_random_seed(a.seed)
     return new_model(a, *make_train_env(a))
@@ -54,7 +55,7 @@ def held_out_agreement(model, obs, actions, masks, idx: np.ndarray,
     teacher's."""
     import torch
 
-    from train.ppo import _policy_outputs
+    from train.cloning import _policy_outputs
 
     out = []
     with torch.no_grad():
@@ -68,14 +69,9 @@ def held_out_agreement(model, obs, actions, masks, idx: np.ndarray,
 
 
 def main(argv: list[str] | None = None) -> int:
-    from train.ppo import (
-        Args,
-        TeacherData,
-        _fit_to_teacher,
-        check_args,
-        make_train_env,
-        use_threads,
-    )
+    from train.cloning import TeacherData, _fit_to_teacher
+    from train.play import make_train_env, use_threads
+    from train.ppo import Args, check_args
 
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("args", help="a run's args.json")

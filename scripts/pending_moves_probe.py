@@ -16,7 +16,7 @@ zero for the others (so sonar 0 sees none, sonar K - 1 all the others'). Each is
 view), fitted by cross-entropy on the masked logits (Adam from 1e-3 on a cosine to 0,
 minibatches of 1,024, torch on 2 threads): the teacher's moves only, no value, no symmetries,
 no DAgger, no PPO. Both play the first episode of each of ``--episodes`` validation seeds of
-``--eval-seed`` (``train.ppo.validation_seeds``: never training episodes), deterministic and
+``--eval-seed`` (``train.play.validation_seeds``: never training episodes), deterministic and
 masked; the pending clone decides sonar by sonar, each seeing the moves already chosen.
 Printed: each clone's success rate and the paired difference [95% bootstrap CI], and for
 each of ``--networks`` (our own weights files) its success on the same episodes beside the
@@ -27,14 +27,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's packages
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import clone_probe  # noqa: E402
+from clone_probe import clone_settings, fit_clone  # noqa: E402,F401
 
 MOVES = 9
 
@@ -48,58 +50,6 @@ def pending_features(team_actions: np.ndarray) -> np.ndarray:
         for j in range(k):
             out[np.arange(S), k, j, team_actions[:, j]] = 1.0
     return out.reshape(S * K, K * MOVES)
-
-
-def clone_settings(obs: dict[str, np.ndarray], width: int, pending: bool):
-    """One-frame network settings for the cached observations (+ ``pending``)."""
-    from agents.networks import NetworkSettings
-
-    C = obs["belief"].shape[-1]
-    n = int(round(math.sqrt(C)))
-    maps = [k for k in ("belief", "forecast") if k in obs]
-    vec = sorted(k for k in obs if k not in maps and k not in ("position", "pending"))
-    vec += ["pending"] if pending else []
-    K = obs["position"].shape[1]
-    dims = [K * MOVES if k == "pending" else int(np.prod(obs[k].shape[1:])) for k in vec]
-    return NetworkSettings(nx=n, ny=n, map_keys=tuple(maps), map_channels=(1,) * len(maps),
-                           vector_keys=tuple(vec), vector_dims=tuple(dims), n_positions=K,
-                           crop=15, features_dim=width, local_hidden=width,
-                           pi_hidden=(width, width // 2))
-
-
-def fit_clone(obs, actions, masks, settings, epochs: int, seed: int, log=print):
-    """The network of ``settings`` fitted to the teacher's moves (module docstring)."""
-    import torch
-    import torch.nn.functional as F
-
-    from agents.networks import SearchActorCritic
-
-    torch.manual_seed(seed)
-    net = SearchActorCritic(settings)
-    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
-    rng = np.random.default_rng(seed)
-    n, batch = len(actions), 1024
-    per = -(-n // batch)
-    for epoch in range(epochs):
-        order, agree, t0 = rng.permutation(n), 0.0, time.perf_counter()
-        for b, start in enumerate(range(0, n, batch)):
-            for g in opt.param_groups:
-                done = (epoch * per + b) / (epochs * per)
-                g["lr"] = 1e-3 * 0.5 * (1.0 + math.cos(math.pi * done))
-            idx = np.sort(order[start:start + batch])
-            ob = {k: torch.as_tensor(v[idx]) for k, v in obs.items()
-                  if k in settings.map_keys + settings.vector_keys + ("position",)}
-            logits = net.logits(ob).masked_fill(~torch.as_tensor(masks[idx]), -1e9)
-            act = torch.as_tensor(actions[idx])
-            loss = F.cross_entropy(logits, act)
-            opt.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(net.parameters(), 0.5)
-            opt.step()
-            agree += float((logits.argmax(1) == act).sum())
-        log(f"  epoch {epoch + 1}/{epochs}: agreement {agree / n:.4f} "
-            f"({time.perf_counter() - t0:.0f} s)")
-    return net.eval()
 
 
 def team_moves(net, obs, mask, K: int, pending: bool) -> np.ndarray:
@@ -126,13 +76,8 @@ def team_moves(net, obs, mask, K: int, pending: bool) -> np.ndarray:
 
 def play(net, a, seeds: list[int], pending: bool = False) -> np.ndarray:
     """(len(seeds),) bool: the first episode of each seed found the target."""
-    import torch
-
-    from train.ppo import first_episodes
-
-    with torch.no_grad():
-        return first_episodes(lambda obs, mask: team_moves(net, obs, mask, a.sonars, pending),
-                              a, seeds)[0]
+    return clone_probe.play(lambda obs, mask: team_moves(net, obs, mask, a.sonars, pending),
+                            a, seeds)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -150,7 +95,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from agents.ppo import load_network
     from train.evaluate import paired_text
-    from train.ppo import Args, validation_seeds
+    from train.play import validation_seeds
+    from train.ppo import Args
 
     torch.set_num_threads(2)
     card = json.loads(Path(o.args).read_text())
@@ -171,7 +117,8 @@ def main(argv: list[str] | None = None) -> int:
         if with_pending:
             obs["pending"] = pending_features(actions.reshape(-1, K))
         print(f"{name} clone:", flush=True)
-        net = fit_clone(obs, actions, masks, clone_settings(obs, o.width, with_pending),
+        settings = clone_settings(obs, o.width, ("pending",) if with_pending else ())
+        net = fit_clone(obs, actions, masks, settings,
                         o.epochs, o.seed, log=lambda s: print(s, flush=True))
         success[name] = play(net, a, seeds, with_pending)
         print(f"{name}: success {success[name].mean():.1%}", flush=True)

@@ -6,7 +6,7 @@ data it was cloned from.
         --data k4-planner-bc.npz agents/pretrained/ppo-benchmark-k4.pt runs/k4/warm-start.pt
 
 The teacher (``--teacher``, as ``subsearch train --bc-policy``) plays about ``--steps``
-agent steps on the behaviour-cloning streams of ``--seed`` (``train.ppo.teacher_rollouts``:
+agent steps on the behaviour-cloning streams of ``--seed`` (``train.cloning.teacher_rollouts``:
 the training seed range; a run seeded otherwise never trained on them). Each network (a
 ``.pt`` with its ``.json`` card) then acts deterministically on those states, with the
 teacher's action masks, and the share of its moves equal to the teacher's is printed.
@@ -51,7 +51,8 @@ def cached_sample(path: str, n: int, seed: int):
 
 
 def main(argv: list[str] | None = None) -> int:
-    from train.ppo import Args, check_args, teacher_rollouts
+    from train.cloning import teacher_rollouts
+    from train.ppo import Args, check_args
 
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("networks", nargs="+", help="exported networks (.pt with a .json card)")

@@ -12,14 +12,8 @@ import torch
 from agents import make_policy
 from agents.ppo import PRETRAINED_DIR, load_network, load_sb3
 from subsearch_env import SubSearchEnv, parallel_env
-from train.ppo import (
-    TRAIN_SEED_BASE,
-    VALIDATION_SEED_BASE,
-    Args,
-    train,
-    train_seeds,
-    validation_seeds,
-)
+from train.play import TRAIN_SEED_BASE, VALIDATION_SEED_BASE, train_seeds, validation_seeds
+from train.ppo import Args, train
 
 SHORT = ["horizon_steps=12"]
 
@@ -175,7 +169,7 @@ def test_shipped_policy_loads_and_acts(weights):
 
 def test_behaviour_cloning_warm_start_imitates_greedy(tmp_path, monkeypatch):
     """--bc-steps: the policy is fitted to greedy before PPO (which then runs as usual)."""
-    from train.ppo import teacher_rollouts
+    from train.cloning import teacher_rollouts
 
     a = _args(tmp_path / "bc", bc_steps=512, bc_epochs=3, total_timesteps=512,
               set=SHORT + ["forecast_steps=2"])
@@ -198,7 +192,7 @@ def test_behaviour_cloning_warm_start_imitates_greedy(tmp_path, monkeypatch):
     assert shlex.split(t["command"])[:2] == ["subsearch", "train"]
     assert "forecast_steps=2" in shlex.split(t["command"])
     # --bc-data: the teacher's data is written once, then read back for the same settings
-    from train.ppo import teacher_data
+    from train.cloning import teacher_data
 
     cache = tmp_path / "teacher.npz"
     small = _args(tmp_path / "bc-c", bc_steps=64, bc_data=str(cache), set=SHORT)
@@ -212,7 +206,7 @@ def test_behaviour_cloning_warm_start_imitates_greedy(tmp_path, monkeypatch):
                            bc_policy="greedy-discounted", set=SHORT))
     # the planner's data records the planner's version: another version's cache is refused
     import agents.planner
-    from train.ppo import _teacher_key
+    from train.cloning import _teacher_key
 
     plan = _args(tmp_path / "bc-p", bc_steps=64, bc_policy="planner", set=SHORT,
                  bc_data=str(tmp_path / "planner.npz"))
@@ -237,7 +231,7 @@ def test_team_behaviour_cloning_takes_the_team_teachers_joint_actions(tmp_path):
     on, every sonar one sample; with agent_index the sonars' observations differ (one-hot
     ``agent``) though they start in one cell, and the trained policy plays the team env."""
     from subsearch_env import parallel_env
-    from train.ppo import bc_seed, teacher_rollouts
+    from train.cloning import bc_seed, teacher_rollouts
 
     sets = SHORT + ["agent_index=true"]
     a = _args(tmp_path / "bc-team", sonars=3, num_envs=2, bc_steps=72, bc_epochs=2,
@@ -268,7 +262,8 @@ def test_team_policy_starts_from_a_single_sonar_policy(run, tmp_path):
 
     from agents.ppo import load_network
     from agents.sb3_features import policy_kwargs, settings_for
-    from train.ppo import init_from, make_train_env
+    from train.cloning import init_from
+    from train.play import make_train_env
 
     a = _args(tmp_path / "k4", sonars=4, num_envs=2)
     raw, venv = make_train_env(a)
@@ -292,7 +287,8 @@ def test_dagger_rolls_in_the_clone_and_labels_with_the_teacher_from_there(tmp_pa
     from agents.networks import SearchActorCritic
     from agents.ppo import observation_tensors
     from agents.sb3_features import settings_for
-    from train.ppo import dagger_rollouts, dagger_starts, make_train_env
+    from train.cloning import dagger_rollouts, dagger_starts
+    from train.play import make_train_env
 
     a = _args(tmp_path / "dagger", num_envs=1, dagger_episodes=3, bc_policy="planner",
               set=SHORT + ["forecast_steps=1"])
@@ -345,7 +341,7 @@ def test_dagger_switch_from_draws_the_switch_in_the_episodes_end(tmp_path):
     refused, naming the field."""
     import numpy as np
 
-    from train.ppo import dagger_starts
+    from train.cloning import dagger_starts
 
     a0 = _args(tmp_path / "a", dagger_episodes=2000)
     a5 = _args(tmp_path / "b", dagger_episodes=2000, dagger_switch_from=0.5)
@@ -369,7 +365,7 @@ def test_teacher_agreement_script_counts_the_networks_own_moves(run, tmp_path):
     import torch
 
     from agents.ppo import observation_tensors
-    from train.ppo import teacher_rollouts
+    from train.cloning import teacher_rollouts
 
     path = Path(__file__).resolve().parents[1] / "scripts" / "teacher_agreement.py"
     spec = importlib.util.spec_from_file_location("teacher_agreement", path)
@@ -390,7 +386,8 @@ def test_teacher_agreement_script_counts_the_networks_own_moves(run, tmp_path):
 def test_teacher_play_in_worker_processes_gives_the_same_data(tmp_path):
     """--bc-workers: the streams split over processes give the one-process data, bit for
     bit, in stream order."""
-    from train.ppo import check_args, teacher_rollouts
+    from train.cloning import teacher_rollouts
+    from train.ppo import check_args
 
     a = _args(tmp_path / "w", num_envs=4)
     one = teacher_rollouts(a, 96)
@@ -413,13 +410,9 @@ def test_clone_fit_one_pass_cosine_schedule_and_threads(tmp_path):
     from sb3_contrib import MaskablePPO
 
     from agents.sb3_features import policy_kwargs, settings_for
-    from train.ppo import (
-        _fit_to_teacher,
-        _policy_outputs,
-        check_args,
-        make_train_env,
-        teacher_rollouts,
-    )
+    from train.cloning import _fit_to_teacher, _policy_outputs, teacher_rollouts
+    from train.play import make_train_env
+    from train.ppo import check_args
 
     a = _args(tmp_path / "fit", bc_schedule="cosine", bc_threads=2, batch_size=32,
               bc_learning_rate=2e-3)
@@ -472,25 +465,27 @@ def test_clone_fit_under_the_grid_symmetries(tmp_path, monkeypatch):
     and more than one symmetry is drawn; 'none' fits the samples as they are."""
     from sb3_contrib import MaskablePPO
 
+    import train.cloning as cloning
+    import train.play as play
     import train.ppo as ppo
     from agents.sb3_features import policy_kwargs, settings_for
     from agents.symmetry import dihedral
 
     a = _args(tmp_path / "fit", bc_augment="dihedral", batch_size=32)
-    raw, venv = ppo.make_train_env(a)
+    raw, venv = play.make_train_env(a)
     model = MaskablePPO("MultiInputPolicy", venv, n_steps=8, batch_size=32, seed=0,
                         policy_kwargs=policy_kwargs(settings=settings_for(raw)), device="cpu")
-    data = ppo.teacher_rollouts(a, 128)
+    data = cloning.teacher_rollouts(a, 128)
     seen = []
-    outputs = ppo._policy_outputs
+    outputs = cloning._policy_outputs
 
     def spy(policy, ob, act, masks):
         seen.append(({k: v.numpy().copy() for k, v in ob.items()}, act.numpy().copy(),
                      np.asarray(masks).copy()))
         return outputs(policy, ob, act, masks)
 
-    monkeypatch.setattr(ppo, "_policy_outputs", spy)
-    ppo._fit_to_teacher(model, a, data, 2, 1e-3, np.random.default_rng(0), None, "fit")
+    monkeypatch.setattr(cloning, "_policy_outputs", spy)
+    cloning._fit_to_teacher(model, a, data, 2, 1e-3, np.random.default_rng(0), None, "fit")
     rows = {(r.tobytes(), int(x), m.tobytes()) for r, x, m in
             zip(data[0]["belief"], data[1], data[2], strict=True)}
     syms = dihedral(data[0]["belief"].shape[-1])
@@ -508,13 +503,13 @@ def test_clone_fit_under_the_grid_symmetries(tmp_path, monkeypatch):
     assert len(seen) == 8 and len(used) > 1
     seen.clear()
     a.bc_augment = "none"
-    ppo._fit_to_teacher(model, a, data, 1, 1e-3, np.random.default_rng(0), None, "fit")
+    cloning._fit_to_teacher(model, a, data, 1, 1e-3, np.random.default_rng(0), None, "fit")
     assert all((r.tobytes(), int(x), m.tobytes()) in rows for ob, act, mask in seen
                for r, x, m in zip(ob["belief"], act, mask, strict=True))
     with pytest.raises(ValueError, match="bc_augment='flip'"):
         ppo.check_args(_args(tmp_path / "bad", bc_augment="flip"))
     with pytest.raises(ValueError, match="relabels the 9 moves"):
-        ppo.augmentations(dataclasses.replace(a, bc_augment="dihedral"), data[0],
+        cloning.augmentations(dataclasses.replace(a, bc_augment="dihedral"), data[0],
                           np.ones((4, 16), dtype=bool))
 
 
@@ -593,7 +588,7 @@ def test_clone_scaling_script_fits_on_the_first_teams_and_scores_the_held_out(tm
     written, and a team count that leaves nothing held out is refused."""
     import importlib.util
 
-    import train.ppo as ppo
+    import train.cloning as cloning
 
     path = Path(__file__).resolve().parents[1] / "scripts" / "clone_scaling.py"
     spec = importlib.util.spec_from_file_location("clone_scaling", path)
@@ -601,17 +596,17 @@ def test_clone_scaling_script_fits_on_the_first_teams_and_scores_the_held_out(tm
     spec.loader.exec_module(script)
     a = _args(tmp_path / "run", sonars=2, num_envs=4, bc_steps=192, batch_size=32,
               bc_data=str(tmp_path / "c.npz"))
-    ppo.teacher_data(a)  # writes the cache: 4 teams x 2 slots x 24 steps
+    cloning.teacher_data(a)  # writes the cache: 4 teams x 2 slots x 24 steps
     args_json = tmp_path / "args.json"
     args_json.write_text(json.dumps(dataclasses.asdict(a)))
     fitted = []
-    fit = ppo._fit_to_teacher
+    fit = cloning._fit_to_teacher
 
     def spy(model, a, data, *rest):
         fitted.append(len(data[1]))
         return fit(model, a, data, *rest)
 
-    monkeypatch.setattr(ppo, "_fit_to_teacher", spy)
+    monkeypatch.setattr(cloning, "_fit_to_teacher", spy)
     out = tmp_path / "rows.json"
     assert script.main([str(args_json), a.bc_data, "--teams", "1", "3", "--epochs", "1",
                         "--held-out", "1", "--json", str(out)]) == 0
@@ -631,11 +626,11 @@ def test_clone_scaling_script_fits_on_the_first_teams_and_scores_the_held_out(tm
 
 
 def test_dagger_join_grows_the_teacher_data_in_place_only_when_safe(tmp_path):
-    """train.ppo._grown: the rows of a DAgger round appended as np.concatenate would, in
+    """train.cloning._grown: the rows of a DAgger round appended as np.concatenate would, in
     place (the same root buffer, resized) for an owned array and for np.load's views of a
     whole buffer; a new array for a part of a buffer (which is left untouched) or another
     dtype."""
-    from train.ppo import _grown
+    from train.cloning import _grown
 
     rng = np.random.default_rng(0)
     extra = rng.random((3, 2, 4)).astype(np.float32)
@@ -679,7 +674,7 @@ def test_bc_planner_settings_reach_the_planner_and_the_cache_key(tmp_path, monke
     play builds gets the setting; the cache key records it (and the default's key is the
     one of before); a bad value, or the setting without the planner, is refused by name."""
     import agents
-    from train.ppo import _teacher_key, teacher_rollouts
+    from train.cloning import _teacher_key, teacher_rollouts
 
     built = []
     real = agents.make_policy
@@ -710,7 +705,7 @@ def test_pending_moves_probe_features_and_turn_play(tmp_path):
     teams in index order are refused."""
     import importlib.util
 
-    from train.ppo import teacher_rollouts
+    from train.cloning import teacher_rollouts
 
     path = Path(__file__).resolve().parents[1] / "scripts" / "pending_moves_probe.py"
     spec = importlib.util.spec_from_file_location("pending_moves_probe", path)
@@ -724,12 +719,12 @@ def test_pending_moves_probe_features_and_turn_play(tmp_path):
 
     a = _args(tmp_path / "p", sonars=3, num_envs=2, set=SHORT + ["agent_index=true"])
     obs, actions, masks, _ = teacher_rollouts(a, 72)[:4]
-    plain = script.fit_clone(obs, actions, masks, script.clone_settings(obs, 16, False), 1,
+    plain = script.fit_clone(obs, actions, masks, script.clone_settings(obs, 16), 1,
                              0, log=lambda s: None)
     obs["pending"] = script.pending_features(actions.reshape(-1, 3))
-    turn_settings = script.clone_settings(obs, 16, True)
+    turn_settings = script.clone_settings(obs, 16, ("pending",))
     assert turn_settings.vector_keys[-1] == "pending"
-    assert turn_settings.vector_keys[:-1] == script.clone_settings(obs, 16, False).vector_keys
+    assert turn_settings.vector_keys[:-1] == script.clone_settings(obs, 16).vector_keys
     turns = script.fit_clone(obs, actions, masks, turn_settings, 1, 0, log=lambda s: None)
     seeds = validation_seeds(0, 3)
     assert script.play(turns, a, seeds, pending=True).shape == (3,)
@@ -753,7 +748,7 @@ def test_averaging_probe_groups(tmp_path, capsys):
     from agents.networks import SearchActorCritic
     from agents.ppo import observation_tensors, save_network
     from agents.sb3_features import settings_for
-    from train.ppo import batch_env, make_train_env
+    from train.play import batch_env, make_train_env
 
     path = Path(__file__).resolve().parents[1] / "scripts" / "averaging_probe.py"
     spec = importlib.util.spec_from_file_location("averaging_probe", path)
@@ -791,10 +786,10 @@ def test_averaging_probe_groups(tmp_path, capsys):
 
 
 def test_soft_labels_share_equal_values_and_drop_what_the_beam_dropped():
-    """train.ppo.soft_labels: a softmax of value / T over the allowed moves with a value;
+    """train.cloning.soft_labels: a softmax of value / T over the allowed moves with a value;
     moves of equal value share it, dropped (-inf) and masked moves get 0; a row with no
     allowed value is an error, not a NaN."""
-    from train.ppo import soft_labels
+    from train.cloning import soft_labels
 
     v = np.full((1, 9), -np.inf)
     v[0, :5] = [0.5, 0.5, 0.2, 0.9, 0.5]
@@ -817,6 +812,8 @@ def test_soft_label_clone_fits_the_planners_values_of_each_state(tmp_path):
     hard label's. Checked: T >= 0, the planner, replan 1, and a cache with the values."""
     from sb3_contrib import MaskablePPO
 
+    import train.cloning as cloning
+    import train.play as play
     import train.ppo as ppo
     from agents.networks import SearchActorCritic
     from agents.sb3_features import policy_kwargs, settings_for
@@ -825,35 +822,35 @@ def test_soft_label_clone_fits_the_planners_values_of_each_state(tmp_path):
               bc_planner_replan=1, bc_soft_labels=0.01, batch_size=32, bc_steps=64,
               dagger_episodes=2, bc_data=str(tmp_path / "soft.npz"))
     ppo.check_args(a)
-    data = ppo.teacher_data(a)  # played and cached
+    data = cloning.teacher_data(a)  # played and cached
     V = data.move_values
     assert V.shape == (len(data.actions), 9) and V.dtype == np.float32
     assert (V[np.arange(len(V)), data.actions] == V.max(1)).all()
-    again = ppo.teacher_data(a)  # read back
+    again = cloning.teacher_data(a)  # read back
     np.testing.assert_array_equal(again.move_values, V)
-    assert ppo.teacher_data(dataclasses.replace(a, bc_soft_labels=0.0)).move_values is None
-    raw, venv = ppo.make_train_env(a)
+    assert cloning.teacher_data(dataclasses.replace(a, bc_soft_labels=0.0)).move_values is None
+    raw, venv = play.make_train_env(a)
     torch.manual_seed(0)
-    new = ppo.dagger_rollouts(SearchActorCritic(settings_for(raw)).eval(), a, 0)
+    new = cloning.dagger_rollouts(SearchActorCritic(settings_for(raw)).eval(), a, 0)
     assert (new.move_values[np.arange(len(new.actions)), new.actions]
             == new.move_values.max(1)).all()
     model = MaskablePPO("MultiInputPolicy", venv, n_steps=8, batch_size=32, seed=0,
                         policy_kwargs=policy_kwargs(settings=settings_for(raw)), device="cpu")
     seen = []
-    outputs = ppo._policy_outputs
+    outputs = cloning._policy_outputs
 
     def spy(policy, ob, label, masks):
         seen.append(label.numpy().copy())
         return outputs(policy, ob, label, masks)
 
-    ppo._policy_outputs = spy
+    cloning._policy_outputs = spy
     try:
-        stats = ppo._fit_to_teacher(model, a, data, 1, 1e-3, np.random.default_rng(0), None,
+        stats = cloning._fit_to_teacher(model, a, data, 1, 1e-3, np.random.default_rng(0), None,
                                     "fit")
     finally:
-        ppo._policy_outputs = outputs
+        cloning._policy_outputs = outputs
     assert np.isfinite(stats["bc/policy_loss"]) and 0.0 <= stats["bc/agreement"] <= 1.0
-    rows = {r.tobytes() for r in ppo.soft_labels(V, data.masks, a.bc_soft_labels)}
+    rows = {r.tobytes() for r in cloning.soft_labels(V, data.masks, a.bc_soft_labels)}
     assert len(seen) == 2 and all(lab.shape == (32, 9) and {r.tobytes() for r in lab} <= rows
                                   for lab in seen)
     ob = {k: torch.as_tensor(v[:32]) for k, v in data.obs.items()}
@@ -863,13 +860,13 @@ def test_soft_label_clone_fits_the_planners_values_of_each_state(tmp_path):
         one_hot = outputs(model.policy, ob, torch.nn.functional.one_hot(act, 9).float(),
                           data.masks[:32])[1]
     torch.testing.assert_close(one_hot, hard)
-    stats = ppo.behaviour_clone(model, dataclasses.replace(a, dagger_rounds=1, bc_epochs=1,
+    stats = cloning.behaviour_clone(model, dataclasses.replace(a, dagger_rounds=1, bc_epochs=1,
                                                            dagger_epochs=1, eval_every=0))
     assert stats["bc/dagger_samples"] > 0 and np.isfinite(stats["bc/policy_loss"])
     plain = dataclasses.replace(a, bc_soft_labels=0.0, bc_data=str(tmp_path / "hard.npz"))
-    ppo.teacher_data(plain)  # a cache of the same key without the values
+    cloning.teacher_data(plain)  # a cache of the same key without the values
     with pytest.raises(ValueError, match="holds no planner values"):
-        ppo.teacher_data(dataclasses.replace(plain, bc_soft_labels=0.01))
+        cloning.teacher_data(dataclasses.replace(plain, bc_soft_labels=0.01))
     for bad, match in ((dict(bc_soft_labels=-0.1), "bc_soft_labels=-0.1"),
                        (dict(bc_soft_labels=float("nan")), "bc_soft_labels=nan"),
                        (dict(bc_soft_labels=True), "bc_soft_labels=True"),
@@ -883,7 +880,8 @@ def test_no_ortho_init_keeps_pytorchs_default_initialisation(tmp_path):
     """--no-ortho-init: the new network keeps each layer's PyTorch initialisation (SB3's
     default re-draws them orthogonal, the policy head at gain 0.01); the card's command
     records the flag."""
-    from train.ppo import _argv_of, make_train_env, new_model
+    from train.play import make_train_env
+    from train.ppo import _argv_of, new_model
 
     a = _args(tmp_path / "o")
     raw, venv = make_train_env(a)
@@ -897,3 +895,80 @@ def test_no_ortho_init_keeps_pytorchs_default_initialisation(tmp_path):
     assert off.action_net.weight.abs().max() > 0.5 / fan_in**0.5  # uniform in +-1/sqrt(fan_in)
     assert "--no-ortho-init" in _argv_of(dataclasses.replace(a, ortho_init=False))
     assert "--no-ortho-init" not in _argv_of(a)
+
+
+def _script(name: str):
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    return script
+
+
+def test_move_history_probe_features_match_its_player(tmp_path):
+    """scripts/move_history_probe.py: sample (t, s) holds the last_move rows of steps t - 1 ..
+    t - H + 1 of slot s, zero across an episode start; the player, fed the same play step
+    by step, sees the same history."""
+    import torch
+
+    from train.cloning import teacher_rollouts
+
+    script = _script("move_history_probe")
+    # one slot, one sonar: episodes start at steps 0 and 3
+    lm = np.zeros((6, 1, 1, 2), np.float32)
+    lm[[1, 2, 4, 5], 0, 0, 0] = [11, 12, 14, 15]
+    f = script.history_features(lm, np.array([0, .1, .2, 0, .1, .2]), 1, 3).reshape(6, 2, 2)
+    assert f[..., 0].tolist() == [[0, 0], [0, 0], [11, 0], [0, 0], [0, 0], [14, 0]]
+    with pytest.raises(ValueError, match="not whole steps"):
+        script.history_features(lm, np.zeros(6), 4, 3)
+
+    a = _args(tmp_path / "h", sonars=2, num_envs=2, set=SHORT + ["last_moves=true"])
+    data = teacher_rollouts(a, 2 * 2 * 30)  # 30 steps of 4 slots: more than one episode
+    S = a.num_envs * a.sonars
+    assert (data.obs["time"].reshape(-1, S)[1:] == 0).any()  # an episode restarted
+    want = script.history_features(data.obs["last_move"], data.obs["time"], S, 4)
+    assert want.any()
+
+    class Recorder:
+        def act(self, t, mask):
+            self.seen = t["history"].numpy().copy()
+            return torch.zeros(len(mask), dtype=torch.int64)
+
+    net = Recorder()
+    player = script.HistoryPlayer(net, 4)
+    for t in range(len(data.actions) // S):
+        rows = slice(t * S, (t + 1) * S)
+        player({k: v[rows] for k, v in data.obs.items()}, data.masks[rows])
+        np.testing.assert_array_equal(net.seen, want[rows])
+
+
+def test_no_detection_probe_plays_the_no_detection_branch():
+    """scripts/no_detection_probe.py: inside ``no_detections`` no look succeeds and the
+    episode runs to its horizon, with the observations of the usual episode up to its
+    detection; outside it, detections are back."""
+    script = _script("no_detection_probe")
+
+    def play(seed: int):
+        env = SubSearchEnv(scenario="benchmark")
+        greedy = make_policy("greedy", env=env)
+        obs, info = env.reset(seed=seed)
+        greedy.reset(seed)
+        seen, done, ended = [obs["belief"].copy()], False, None
+        while not done:
+            obs, _, terminated, truncated, info = env.step(greedy.act(obs, info))
+            seen.append(obs["belief"].copy())
+            done, ended = terminated or truncated, "found" if terminated else "horizon"
+        env.close()
+        return seen, ended
+
+    found = next(s for s in range(50) if play(s)[1] == "found")  # a seed that finds it
+    usual, _ = play(found)
+    with script.no_detections():
+        branch, ended = play(found)
+    assert ended == "horizon" and len(branch) > len(usual)
+    for u, b in zip(usual[:-1], branch[:len(usual) - 1], strict=True):  # up to the detection
+        np.testing.assert_array_equal(u, b)
+    assert play(found)[1] == "found"
+    assert script.step_counts(np.array([0, 1 / 24, 6 / 24, 0.5, 0.9]), 24) == [1, 1, 1, 2]

@@ -292,7 +292,7 @@ def _play_team(policy, seeds, scenario, sonars, env_kw, policy_kwargs, on_episod
 def _play_share(policy: str, seeds: list[int], kwargs: dict[str, Any]) -> EpisodeRecords:
     """:func:`play` in a worker process of ``evaluate(workers=...)``: one thread for numba
     and torch, so that the workers share the cores instead of spinning against each other."""
-    from train.ppo import use_threads
+    from train.play import use_threads
 
     use_threads(1)
     return play(policy, seeds, **kwargs)
