@@ -383,3 +383,24 @@ def test_paired_text_is_the_mean_difference_and_its_ci():
     lo, hi = bootstrap_ci(x.astype(float) - y, seed=0)
     assert paired_text(x, y) == f"+25.0 [{100 * lo:+.1f}, {100 * hi:+.1f}] pp"
     assert paired_text(y, y) == "+0.0 [+0.0, +0.0] pp"
+
+
+def test_policy_set_reaches_the_constructor_and_is_recorded(tmp_path, capsys):
+    """--policy-set NAME.KEY=VALUE: a constructor argument of a played policy, recorded in
+    the JSON's settings and checked by the policy itself; an argument the policy does not
+    take, a policy not played and a malformed option are clean errors."""
+    args = ["evaluate", "--episodes", "3", "--policies", "greedy,planner", "--set",
+            "horizon_steps=6", "--no-progress"]
+    path = tmp_path / "p.json"
+    assert main(args + ["--policy-set", "planner.width=8", "--policy-set",
+                        "planner.replan_every=2", "--json", str(path)]) == 0
+    settings = json.loads(path.read_text())["settings"]
+    assert settings["policy_kwargs"] == {"planner": {"replan_every": 2, "width": 8}}
+    capsys.readouterr()
+    for option, message in [("planner.width=0", "width=0"),
+                            ("planner.depth=3", "'depth' is not an option of planner"),
+                            ("sweep.spacing=2", "'sweep', which is not one of the policies"),
+                            ("planner=3", "expected NAME.KEY=VALUE")]:
+        assert main(args + ["--policy-set", option]) == 2, option
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err, (option, err)

@@ -68,7 +68,10 @@ from train.args import (
 )
 
 __all__ = [
+    "check_policy_kwargs",
     "check_run",
+    "parse_policy_option",
+    "policy_options",
     "write_report",
     "EVALUATE",
     "DEFAULT_POLICIES",
@@ -612,6 +615,40 @@ def write_report(report: Any, json_path=None, markdown_path=None, plot_path=None
         written.append(Path(plot_path))
     return written
 
+def policy_options(name: str) -> list[str]:
+    """The constructor arguments a user may set for policy ``name`` (``policy_kwargs``,
+    ``subsearch evaluate --policy-set``): those of its class but what :func:`make_policy`
+    passes itself (the spec, the env and index of a policy that reads the env, the file of
+    a ``PREFIX:PATH`` policy)."""
+    import importlib
+
+    from agents import LOADERS, POLICIES
+
+    if name in POLICIES and name != "ppo":
+        cls, fixed = POLICIES[name], ("spec", "env", "index")
+    else:  # "ppo" (a factory of PPOPolicy) or PREFIX:PATH
+        prefix = "ppo" if name == "ppo" else name.partition(":")[0]
+        module_name, _, cls_name = LOADERS[prefix].partition(":")
+        cls = getattr(importlib.import_module(module_name), cls_name)
+        params = list(inspect.signature(cls).parameters)
+        fixed = ("spec",) if name == "ppo" else tuple(params[:2])  # (spec, its file)
+    return [k for k in inspect.signature(cls).parameters if k not in fixed]
+
+
+def check_policy_kwargs(names: Sequence[str], policy_kwargs: Mapping[str, Mapping]) -> None:
+    """ValueError unless every key of ``policy_kwargs`` is one of the policies ``names``
+    and every argument one its constructor takes (:func:`policy_options`)."""
+    for name, kwargs in policy_kwargs.items():
+        if name not in names:
+            raise ValueError(f"policy_kwargs names policy {name!r}, which is not one of the "
+                             f"policies played: {list(names)}")
+        allowed = policy_options(name)
+        for key in kwargs:
+            if key not in allowed:
+                raise ValueError(f"policy_kwargs[{name!r}]: {key!r} is not an option of "
+                                 f"{name}; its options: {allowed}")
+
+
 def evaluate(
     scenario: Any = "benchmark",
     policies: Sequence[str] | None = None,
@@ -631,7 +668,8 @@ def evaluate(
     """Play every policy (plus ``greedy``, the reference) on the same ``episodes`` seeded
     episodes and summarise (module docstring). ``policies``: None for
     :func:`default_policies`. ``policy_kwargs``: constructor arguments by policy name
-    (e.g. ``{"greedy-discounted": {"discount": 0.9}}``). ``against``: one of the policies,
+    (e.g. ``{"greedy-discounted": {"discount": 0.9}}``; :func:`policy_options` lists
+    them). ``against``: one of the policies,
     which every policy is also paired with (e.g. a shipped policy against new candidates).
     ``workers``: processes that play the episodes, each a contiguous share of them on one
     thread (2 on a 2-core machine: about twice as fast); the results are the same to the
@@ -657,6 +695,7 @@ def evaluate(
     if against is not None and against not in names:
         raise ValueError(f"against={against!r} is not one of the policies: {names}")
     policy_kwargs = policy_kwargs or {}
+    check_policy_kwargs(names, policy_kwargs)
     label = scenario.name if isinstance(scenario, Scenario) else str(scenario)
     seeds = episode_seeds(seed, int(episodes))
     from tqdm.auto import tqdm
@@ -714,7 +753,29 @@ examples:
   subsearch evaluate --policies greedy,rllib:runs/rllib/checkpoint --episodes 200
   subsearch evaluate --policies greedy,ppo:runs/a/policy.pt,ppo:runs/b/policy.pt
   subsearch evaluate --sonars 4 --policies ppo,ppo:runs/new/policy.pt --against ppo
+  subsearch evaluate --sonars 4 --policies greedy,planner --policy-set planner.rounds=2
 """
+
+
+def parse_policy_option(text: str) -> tuple[str, str, Any]:
+    """One ``--policy-set NAME.KEY=VALUE``: a policy of ``--policies`` (the text before the
+    last dot of the left side), one of its constructor arguments and a TOML value, e.g.
+    ``planner.rounds=2``.
+
+    Raises:
+        argparse.ArgumentTypeError: naming what is malformed.
+    """
+    left, sep, raw = text.partition("=")
+    name, dot, key = left.strip().rpartition(".")
+    if not sep or not dot or not name:
+        raise argparse.ArgumentTypeError(
+            f"malformed policy option {text!r}: expected NAME.KEY=VALUE, e.g. planner.rounds=2")
+    try:
+        key, value = parse_override(f"{key}={raw}")
+    except argparse.ArgumentTypeError as exc:
+        raise argparse.ArgumentTypeError(
+            f"malformed policy option {text!r}: {str(exc).partition(': ')[2]}") from None
+    return name, key, value
 
 
 def _policy_list(text: str) -> list[str]:
@@ -764,6 +825,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="overrides", action="append", type=parse_override,
                    default=[], metavar="KEY=VALUE",
                    help="override a scenario field (TOML value); repeatable")
+    p.add_argument("--policy-set", dest="policy_options", action="append",
+                   type=parse_policy_option, default=[], metavar="NAME.KEY=VALUE",
+                   help="a constructor argument of one of --policies (TOML value), e.g. "
+                   "planner.rounds=2 or planner.replan_every=4; repeatable; recorded in the "
+                   "JSON's settings")
     p.add_argument("--batch", type=positive_int, default=64, metavar="B",
                    help="vector-env batch size of single-sonar runs (default: %(default)s)")
     p.add_argument("--against", metavar="NAME",
@@ -789,9 +855,14 @@ def run(args: argparse.Namespace) -> int:
     overrides = dict(args.overrides)
     if args.equipment is not None:
         overrides["equipment"] = [args.equipment] * args.sonars
-    kwargs = {"greedy-discounted": {"discount": args.discount}} if args.discount else {}
-    if args.ppo_path is not None:
+    played = args.policies or DEFAULT_POLICIES  # (--discount, --ppo-path: only if played)
+    kwargs: dict[str, dict[str, Any]] = {}
+    if args.discount and "greedy-discounted" in played:
+        kwargs["greedy-discounted"] = {"discount": args.discount}
+    if args.ppo_path is not None and "ppo" in played:
         kwargs["ppo"] = {"path": os.fspath(args.ppo_path)}
+    for name, key, value in args.policy_options:
+        kwargs.setdefault(name, {})[key] = value
     result = evaluate(
         args.scenario,
         args.policies,
