@@ -25,6 +25,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's 
 PROBE_KEYS = ("pending", "history")
 
 
+def add_probe_arguments(p) -> None:
+    """The options every probe takes: the run, its teacher's play, the clones' fit and the
+    validation episodes they play (argparse parser ``p``)."""
+    p.add_argument("args", help="a K > 1 run's args.json or a shipped card's .json")
+    p.add_argument("--data", required=True, help="the teacher's play (.npz; played if absent)")
+    p.add_argument("--epochs", type=int, default=8)
+    p.add_argument("--width", type=int, default=256)
+    p.add_argument("--episodes", type=int, default=4000)
+    p.add_argument("--eval-seed", type=int, default=15)
+    p.add_argument("--seed", type=int, default=0, help="the clones' initial parameters")
+
+
 def probe_args(path: str, **overrides):
     """``train.ppo.Args`` of a run's ``args.json`` or of a shipped card's ``.json`` (its
     ``training.args``), ``out`` dropped, with ``overrides``."""

@@ -34,6 +34,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's packages
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from clone_probe import add_probe_arguments  # noqa: E402
+
 
 def history_features(last_move: np.ndarray, elapsed: np.ndarray, slots: int,
                      history: int) -> np.ndarray:
@@ -82,14 +84,8 @@ class HistoryPlayer:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("args", help="a K > 1 run's args.json or a shipped card's .json")
-    p.add_argument("--data", required=True, help="the teacher's play (.npz; played if absent)")
+    add_probe_arguments(p)
     p.add_argument("--history", type=int, default=4, help="H: moves seen, this one included")
-    p.add_argument("--epochs", type=int, default=8)
-    p.add_argument("--width", type=int, default=256)
-    p.add_argument("--episodes", type=int, default=4000)
-    p.add_argument("--eval-seed", type=int, default=15)
-    p.add_argument("--seed", type=int, default=0, help="the clones' initial parameters")
     o = p.parse_args(argv)
     if o.history < 2:
         raise ValueError(f"history={o.history}: expected at least 2")

@@ -30,6 +30,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's packages
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from clone_probe import add_probe_arguments  # noqa: E402
+
 
 @contextmanager
 def no_detections():
@@ -59,16 +61,10 @@ def step_counts(elapsed: np.ndarray, horizon_steps: int) -> list[int]:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("args", help="a K > 1 run's args.json or a shipped card's .json")
-    p.add_argument("--data", required=True, help="the teacher's play (.npz; played if absent)")
+    add_probe_arguments(p)
     p.add_argument("--no-detection-data", required=True,
                    help="the same play without detections (.npz; played if absent)")
     p.add_argument("--horizon-steps", type=int, default=24, help="steps of an episode")
-    p.add_argument("--epochs", type=int, default=8)
-    p.add_argument("--width", type=int, default=256)
-    p.add_argument("--episodes", type=int, default=4000)
-    p.add_argument("--eval-seed", type=int, default=15)
-    p.add_argument("--seed", type=int, default=0, help="the clones' initial parameters")
     o = p.parse_args(argv)
     import torch
     from clone_probe import clone_settings, fit_clone, net_moves, play, probe_args
