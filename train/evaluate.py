@@ -615,6 +615,7 @@ def write_report(report: Any, json_path=None, markdown_path=None, plot_path=None
         written.append(Path(plot_path))
     return written
 
+
 def policy_options(name: str) -> list[str]:
     """The constructor arguments a user may set for policy ``name`` (``policy_kwargs``,
     ``subsearch evaluate --policy-set``): those of its class but what :func:`make_policy`
@@ -669,8 +670,8 @@ def evaluate(
     episodes and summarise (module docstring). ``policies``: None for
     :func:`default_policies`. ``policy_kwargs``: constructor arguments by policy name
     (e.g. ``{"greedy-discounted": {"discount": 0.9}}``; :func:`policy_options` lists
-    them). ``against``: one of the policies,
-    which every policy is also paired with (e.g. a shipped policy against new candidates).
+    them). ``against``: one of the policies, which every policy is also paired with (e.g.
+    a shipped policy against new candidates).
     ``workers``: processes that play the episodes, each a contiguous share of them on one
     thread (2 on a 2-core machine: about twice as fast); the results are the same to the
     byte for any count."""

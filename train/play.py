@@ -17,15 +17,15 @@ RunArgs = Any
 """A run's :class:`train.ppo.Args`, by name only: :mod:`train.ppo` imports this module, so
 this one does not import it."""
 
-__all__ = ["TRAIN_SEED_BASE", "VALIDATION_SEED_BASE", "batch_env", "first_episodes",
-           "make_train_env", "train_seeds", "validate", "validation_seeds"]
+__all__ = ["TRAIN_SEED_BASE", "VALIDATION_SEED_BASE", "batch_env", "env_kwargs",
+           "first_episodes", "make_train_env", "overrides_of", "train_seeds", "use_threads",
+           "validate", "validation_seeds"]
 
 
 def overrides_of(items: list[Any]) -> dict[str, Any]:
     """KEY=VALUE strings (or parsed pairs) to a dict, TOML values."""
     pairs = [parse_override(i) if isinstance(i, str) else tuple(i) for i in items]
     return dict(pairs)
-
 
 
 # ---------------------------------------------------------------------------------------
