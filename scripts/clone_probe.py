@@ -100,18 +100,6 @@ def fit_clone(obs, actions, masks, settings, epochs: int, seed: int, log=print):
     return net.eval()
 
 
-def net_moves(net):
-    """``act(obs, mask)``: the deterministic masked moves of ``net`` on a batch."""
-    import torch
-
-    from agents.ppo import observation_tensors
-
-    def act(obs, mask):
-        return net.act(observation_tensors(obs, batch=True),
-                       torch.as_tensor(np.asarray(mask, dtype=bool))).numpy()
-    return act
-
-
 def play(act, a, seeds: list[int]) -> np.ndarray:
     """(len(seeds),) bool: the first episode of each seed, played by ``act(obs, mask)``
     (``train.play.first_episodes``), found the target."""

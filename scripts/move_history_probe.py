@@ -39,7 +39,7 @@ from clone_probe import add_probe_arguments  # noqa: E402
 
 def history_features(last_move: np.ndarray, elapsed: np.ndarray, slots: int,
                      history: int) -> np.ndarray:
-    """(n, K, K, 2) ``last_move`` rows and (n,) ``time`` of samples laid out as (steps,
+    """(n, K, 2) ``last_move`` rows and (n,) ``time`` of samples laid out as (steps,
     ``slots``) -> (n, K * (history - 1) * 2) float32: sample (t, s) holds the ``last_move``
     rows of (t - 1, s) .. (t - history + 1, s), zero from the first step back that crosses
     an episode start (a sample whose ``time`` is 0)."""
@@ -90,11 +90,11 @@ def main(argv: list[str] | None = None) -> int:
     if o.history < 2:
         raise ValueError(f"history={o.history}: expected at least 2")
     import torch
-    from clone_probe import clone_settings, fit_clone, net_moves, play, probe_args
+    from clone_probe import clone_settings, fit_clone, play, probe_args
 
     from train.cloning import teacher_data
     from train.evaluate import paired_text
-    from train.play import validation_seeds
+    from train.play import network_moves, validation_seeds
 
     torch.set_num_threads(2)
     a = probe_args(o.args, bc_data=o.data)
@@ -115,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
         net = fit_clone(obs, data.actions, data.masks, clone_settings(obs, o.width, extra),
                         o.epochs, o.seed, log=lambda s: print(s, flush=True))
         t0 = time.perf_counter()
-        success[name] = play(HistoryPlayer(net, o.history) if extra else net_moves(net),
+        success[name] = play(HistoryPlayer(net, o.history) if extra else network_moves(net),
                              a, seeds)
         print(f"{name}: success {success[name].mean():.2%} "
               f"({time.perf_counter() - t0:.0f} s)", flush=True)

@@ -67,11 +67,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--horizon-steps", type=int, default=24, help="steps of an episode")
     o = p.parse_args(argv)
     import torch
-    from clone_probe import clone_settings, fit_clone, net_moves, play, probe_args
+    from clone_probe import clone_settings, fit_clone, play, probe_args
 
     from train.cloning import teacher_data
     from train.evaluate import paired_text
-    from train.play import validation_seeds
+    from train.play import network_moves, validation_seeds
 
     torch.set_num_threads(2)
     a = probe_args(o.args, bc_data=o.data)
@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{step_counts(d.obs['time'], o.horizon_steps)}", flush=True)
         net = fit_clone(d.obs, d.actions, d.masks, clone_settings(d.obs, o.width), o.epochs,
                         o.seed, log=lambda s: print(s, flush=True))
-        success[name] = play(net_moves(net), a, seeds)
+        success[name] = play(network_moves(net), a, seeds)
         print(f"{name}: success {success[name].mean():.2%}", flush=True)
     print(f"no detection - usual: {paired_text(success['no detection'], success['usual'])} "
           f"({o.episodes} episodes of validation seed {o.eval_seed})")

@@ -36,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import clone_probe  # noqa: E402
-from clone_probe import clone_settings, fit_clone  # noqa: E402,F401
+from clone_probe import clone_settings, fit_clone  # noqa: E402
 
 MOVES = 9
 

@@ -26,6 +26,17 @@ def _args(out, **kw):
     return Args(**base)
 
 
+def _script(name: str):
+    """``scripts/NAME.py`` loaded as a module."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    return script
+
+
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("k1")
@@ -360,17 +371,12 @@ def test_dagger_switch_from_draws_the_switch_in_the_episodes_end(tmp_path):
 def test_teacher_agreement_script_counts_the_networks_own_moves(run, tmp_path):
     """scripts/teacher_agreement.py: a network agrees with its own moves everywhere and with
     any other move nowhere; a cache sample of the wrong size is refused."""
-    import importlib.util
-
     import torch
 
     from agents.ppo import observation_tensors
     from train.cloning import teacher_rollouts
 
-    path = Path(__file__).resolve().parents[1] / "scripts" / "teacher_agreement.py"
-    spec = importlib.util.spec_from_file_location("teacher_agreement", path)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = _script("teacher_agreement")
     obs, _, masks, _ = teacher_rollouts(_args(tmp_path / "t"), 64)[:4]
     net, _ = load_network(run.policy)
     with torch.no_grad():
@@ -517,17 +523,12 @@ def test_team_gap_script_hybrids_and_self_agreement(monkeypatch):
     """scripts/team_gap.py: a hybrid that never switches plays exactly as the policy it
     starts with, on the same episodes; the self-agreement probe records one row of 0/1
     flags per planner step after the first; a bad hybrid is refused."""
-    import importlib.util
-
     import agents
     from agents.ppo import pretrained_path
     from train.evaluate import episode_seeds
 
     monkeypatch.setattr(agents, "POLICIES", dict(agents.POLICIES))  # the script registers
-    path = Path(__file__).resolve().parents[1] / "scripts" / "team_gap.py"
-    spec = importlib.util.spec_from_file_location("team_gap", path)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = _script("team_gap")
     net = str(pretrained_path(4))
     seeds = episode_seeds(2, 3)
     run = dict(seeds=seeds, sonars=4, overrides=agents.ppo.observation_options(net, 4),
@@ -586,14 +587,9 @@ def test_clone_scaling_script_fits_on_the_first_teams_and_scores_the_held_out(tm
     """scripts/clone_scaling.py: each fit sees exactly the first N teams' samples, the
     held-out teams are scored by phase (the phases add up to the whole), the rows are
     written, and a team count that leaves nothing held out is refused."""
-    import importlib.util
-
     import train.cloning as cloning
 
-    path = Path(__file__).resolve().parents[1] / "scripts" / "clone_scaling.py"
-    spec = importlib.util.spec_from_file_location("clone_scaling", path)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = _script("clone_scaling")
     a = _args(tmp_path / "run", sonars=2, num_envs=4, bc_steps=192, batch_size=32,
               bc_data=str(tmp_path / "c.npz"))
     cloning.teacher_data(a)  # writes the cache: 4 teams x 2 slots x 24 steps
@@ -703,14 +699,9 @@ def test_pending_moves_probe_features_and_turn_play(tmp_path):
     only; a clone that decides sonar by sonar plays the team env to the end of every episode;
     a network that never reads ``pending`` plays the same moves either way; rows that are not
     teams in index order are refused."""
-    import importlib.util
-
     from train.cloning import teacher_rollouts
 
-    path = Path(__file__).resolve().parents[1] / "scripts" / "pending_moves_probe.py"
-    spec = importlib.util.spec_from_file_location("pending_moves_probe", path)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = _script("pending_moves_probe")
     f = script.pending_features(np.array([[3, 7, 1], [0, 8, 2]]))
     assert f.shape == (6, 27)
     assert not f[[0, 3]].any()  # sonar 0 sees nothing
@@ -741,8 +732,6 @@ def test_averaging_probe_groups(tmp_path, capsys):
     """scripts/averaging_probe.py: a network averaged with itself plays its own moves; one
     frame of a dihedral network is not its eight; '@1' of a one-frame network and bad
     episode counts are refused; the script prints one line per group."""
-    import importlib.util
-
     import torch
 
     from agents.networks import SearchActorCritic
@@ -750,10 +739,7 @@ def test_averaging_probe_groups(tmp_path, capsys):
     from agents.sb3_features import settings_for
     from train.play import batch_env, make_train_env
 
-    path = Path(__file__).resolve().parents[1] / "scripts" / "averaging_probe.py"
-    spec = importlib.util.spec_from_file_location("averaging_probe", path)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = _script("averaging_probe")
     a = _args(tmp_path / "p", sonars=2, num_envs=2, set=SHORT + ["agent_index=true"])
     base = settings_for(make_train_env(a)[0])
     files = {}
@@ -895,16 +881,6 @@ def test_no_ortho_init_keeps_pytorchs_default_initialisation(tmp_path):
     assert off.action_net.weight.abs().max() > 0.5 / fan_in**0.5  # uniform in +-1/sqrt(fan_in)
     assert "--no-ortho-init" in _argv_of(dataclasses.replace(a, ortho_init=False))
     assert "--no-ortho-init" not in _argv_of(a)
-
-
-def _script(name: str):
-    import importlib.util
-
-    path = Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(name, path)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-    return script
 
 
 def test_move_history_probe_features_match_its_player(tmp_path):

@@ -18,8 +18,8 @@ RunArgs = Any
 this one does not import it."""
 
 __all__ = ["TRAIN_SEED_BASE", "VALIDATION_SEED_BASE", "batch_env", "env_kwargs",
-           "first_episodes", "make_train_env", "overrides_of", "train_seeds", "use_threads",
-           "validate", "validation_seeds"]
+           "first_episodes", "make_train_env", "network_moves", "overrides_of",
+           "train_seeds", "use_threads", "validate", "validation_seeds"]
 
 
 def overrides_of(items: list[Any]) -> dict[str, Any]:
@@ -143,9 +143,9 @@ def first_episodes(act, a: RunArgs, seeds: list[int]) -> tuple[np.ndarray, np.nd
     return success, ret
 
 
-def validate(net, a: RunArgs, seeds: list[int]) -> dict[str, float]:
-    """Deterministic play of ``net`` (a :class:`~agents.networks.SearchActorCritic`) on the
-    first episode of each seed, all in one batch; success rate and mean return."""
+def network_moves(net):
+    """``act(obs, mask)`` for :func:`first_episodes`: the deterministic masked moves of
+    ``net`` (a :class:`~agents.networks.SearchActorCritic`) on a batch."""
     import torch
 
     from agents.ppo import observation_tensors
@@ -154,6 +154,14 @@ def validate(net, a: RunArgs, seeds: list[int]) -> dict[str, float]:
         return net.act(observation_tensors(obs, batch=True),
                        torch.as_tensor(np.asarray(mask, dtype=bool))).numpy()
 
+    return act
+
+
+def validate(net, a: RunArgs, seeds: list[int]) -> dict[str, float]:
+    """Deterministic play of ``net`` (a :class:`~agents.networks.SearchActorCritic`) on the
+    first episode of each seed, all in one batch; success rate and mean return."""
+    import torch
+
     with torch.no_grad():
-        success, ret = first_episodes(act, a, seeds)
+        success, ret = first_episodes(network_moves(net), a, seeds)
     return {"success_rate": float(success.mean()), "mean_return": float(ret.mean())}
