@@ -948,3 +948,29 @@ def test_no_detection_probe_plays_the_no_detection_branch():
         np.testing.assert_array_equal(u, b)
     assert play(found)[1] == "found"
     assert script.step_counts(np.array([0, 1 / 24, 6 / 24, 0.5, 0.9]), 24) == [1, 1, 1, 2]
+
+
+def test_network_probe_fits_both_clones_and_refuses_unknown_settings(tmp_path, capsys):
+    """scripts/network_probe.py: the second clone is the plain one with the ``--net``
+    settings (and only those); a run end to end prints both clones and their difference; an
+    unknown setting is a ValueError naming it."""
+    script = _script("network_probe")
+    a = _args(tmp_path / "n", sonars=2, num_envs=2, set=SHORT + ["agent_index=true"],
+              bc_policy="greedy", bc_steps=64, bc_data=str(tmp_path / "d.npz"))
+    (tmp_path / "args.json").write_text(json.dumps(dataclasses.asdict(a)))
+    argv = [str(tmp_path / "args.json"), "--data", str(tmp_path / "d.npz"), "--epochs", "1",
+            "--width", "16", "--episodes", "2", "--net", "encoder=cnn",
+            "--net", "conv_channels=[4, 8]"]
+    assert script.main(argv) == 0
+    out = capsys.readouterr().out
+    assert "plain: success" in out and "encoder=cnn conv_channels=[4, 8]: success" in out
+    assert "encoder=cnn conv_channels=[4, 8] - plain:" in out
+    assert (tmp_path / "d.npz").is_file()  # the teacher's play, written for the next probe
+
+    from train.cloning import teacher_data
+    plain = _script("clone_probe").clone_settings(teacher_data(a).obs, 16)
+    cnn = script.variant_settings(plain, ["encoder=cnn", "conv_channels=[4, 8]"])
+    assert (cnn.encoder, cnn.conv_channels) == ("cnn", (4, 8))
+    assert dataclasses.replace(cnn, encoder="mlp", conv_channels=plain.conv_channels) == plain
+    with pytest.raises(ValueError, match="unknown network settings \\['convs'\\]"):
+        script.variant_settings(plain, ["convs=2"])
