@@ -16,8 +16,8 @@ One step of environment b, at time t (the observation's time):
 3. The belief is predicted to t' (Poisson mode: the prior of eq 4-5 at t' times the
    survival map of past looks; particle mode: the particles drift) and updated with every
    look of the step (Bayes, q per look).
-4. Rewards: each target found pays ``detection_reward * (1 - (t' - t0) / (horizon - t0))``
-   to every sonar (``reward_mode="expected"`` pays the belief's detection probability of the
+4. Rewards: each target found pays ``detection_reward * (1 - d (t' - t0) / (horizon - t0))``
+   (d: ``detection_decay``, 1 by default) to every sonar (``reward_mode="expected"`` pays the belief's detection probability of the
    step instead); each sonar is charged ``cost_weight * C_i * duration / step_s`` with C_i its
    platform's normalised cost (eq 11). Terminated when every target is found; truncated when
    t' reaches the horizon t0 + n t_i (a sweep that would end after it finds nothing).
@@ -190,7 +190,7 @@ class SearchCore:
             cost_per_step=self.cost_per_step, cell_size=float(s.cell_size_m), nx=int(self.nx),
             ny=int(self.ny), t0=float(s.t0_s), horizon_s=float(s.horizon_s),
             step_s=float(s.step_s), detection_reward=float(s.detection_reward),
-            expected=bool(self._expected),
+            detection_decay=float(s.detection_decay), expected=bool(self._expected),
         )
         # The per-step kernels, called past numba's dispatch (their argument types are fixed
         # by this core's construction: :mod:`subsearch_env.fastcall`).

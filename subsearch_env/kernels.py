@@ -445,8 +445,9 @@ def settle_step(swept, alive, detected, duration, st, ep):  # pragma: no cover
     ``swept`` (B, T) or (B, 1) (one for all targets): detection probability of this
     step's looks under the predicted belief; ``alive`` (B, T): targets undetected before
     the step. Each target found pays
-    ``detection_reward * (1 - (t - t0) / (horizon - t0))`` to every sonar (``expected``:
-    its detection probability instead); each sonar pays ``cost_per_step * duration / step_s``.
+    ``detection_reward * (1 - detection_decay * (t - t0) / (horizon - t0))`` to every sonar
+    (``expected``: its detection probability instead); each sonar pays
+    ``cost_per_step * duration / step_s``.
     Also writes ``elapsed`` (B, 1) float32, the observed fraction of the search window, and
     ``n_found`` (B,), the targets found so far.
 
@@ -456,6 +457,7 @@ def settle_step(swept, alive, detected, duration, st, ep):  # pragma: no cover
     elapsed, n_found = st.elapsed, st.n_found
     t0, horizon_s, step_s = ep.t0, ep.horizon_s, ep.step_s
     detection_reward, cost_per_step, expected = ep.detection_reward, ep.cost_per_step, ep.expected
+    decay = ep.detection_decay
     n_env, n_tgt = found.shape
     n_son = cost_per_step.shape[0]
     rewards = np.empty((n_env, n_son))
@@ -465,7 +467,7 @@ def settle_step(swept, alive, detected, duration, st, ep):  # pragma: no cover
         t = clock[b]
         frac = min(max((t - t0) / (horizon_s - t0), 0.0), 1.0)
         elapsed[b, 0] = frac
-        value = detection_reward * (1.0 - frac)
+        value = detection_reward * (1.0 - decay * frac)
         p_any = 0.0
         events = 0.0
         all_found = True

@@ -244,8 +244,8 @@ class MultiSonarEnv(ParallelEnv):
     ## Rewards
 
     Team reward, shared: each target found in the step pays
-    ``detection_reward * (1 - (t - t0) / (horizon - t0))`` to every agent (the earlier the
-    more; ``reward_mode="expected"`` pays the probability of detection under the belief
+    ``detection_reward * (1 - d (t - t0) / (horizon - t0))`` to every agent (the earlier the
+    more; d is the scenario's ``detection_decay``, 1 by default; ``reward_mode="expected"`` pays the probability of detection under the belief
     instead). Individual cost: each agent is charged its own platform's
     ``cost_weight * C_i * duration / t_i`` (eq 11's normalised cost).
 

@@ -165,7 +165,13 @@ class Scenario:
 
     # --- reward weights ------------------------------------------------------------------
     detection_reward: float = 1.0
-    """Reward scale for a detection: detection_reward * (1 - elapsed / horizon)."""
+    """Reward scale for a detection: detection_reward * (1 - detection_decay * elapsed /
+    horizon)."""
+    detection_decay: float = 1.0
+    """How much a detection's reward falls over the search window, in [0, 1]: 1 (the
+    default) pays nothing for a find at the horizon, 0 pays every find alike, so that with
+    ``cost_weight=0`` the undiscounted return is the success (the objective the planner
+    and the evaluation score)."""
     cost_weight: float = 0.02
     """Weight of the per-step equipment cost (eq 11's normalised cost per step): with the
     SK150 (C = 0.173) a 24-step search costs 0.08, against up to 1 for a detection."""
@@ -454,7 +460,7 @@ _COERCE = {
             "cell_size_m t0_s step_s drift_dt_s mass_excess volume_m3 drag_coefficient "
             "frontal_area_m2 added_mass_coefficient perturbation_correlation_s "
             "diffusivity_m2s latitude_deg longitude_deg seabed_depth_m poisson_mp "
-            "resample_threshold resample_jitter detection_reward cost_weight "
+            "resample_threshold resample_jitter detection_reward detection_decay cost_weight "
             "random_position_radius_m"
         ).split()
     },
@@ -528,6 +534,7 @@ def _validate(s: Scenario) -> None:
     _in_range("resample_jitter", s.resample_jitter, 0.0, 1.0, hi_open=True)
     _choice("detection_model", s.detection_model, DETECTION_MODELS)
     _in_range("detection_reward", s.detection_reward, 0.0, 1e6)
+    _in_range("detection_decay", s.detection_decay, 0.0, 1.0)
     _in_range("cost_weight", s.cost_weight, 0.0, 1e6)
     # The disc of sampled last known positions must lie on the grid.
     room = min(x, y, width - x, height - y)

@@ -66,6 +66,8 @@ class EpisodeConstants(NamedTuple):
     horizon_s: float
     step_s: float
     detection_reward: float
+    detection_decay: float
+    """A find at elapsed fraction f pays detection_reward * (1 - detection_decay * f)."""
     expected: bool
     """Pay the detection probability instead of the event (``reward_mode="expected"``)."""
 

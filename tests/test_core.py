@@ -257,6 +257,26 @@ def test_detection_frequency_matches_q():
     np.testing.assert_allclose(r[~te], -cost)
 
 
+@pytest.mark.parametrize("reward_mode", ["sparse", "expected"])
+@pytest.mark.parametrize("decay", [0.0, 0.5, 1.0])
+def test_detection_decay_sets_what_a_late_find_pays(decay, reward_mode):
+    """A find at step k pays detection_reward * (1 - detection_decay * k / H) (``expected``:
+    times the step's detection probability, read from ``prob_success``): with decay 0 and
+    no cost, a sparse return is the success (the same for a find at any step)."""
+    env = SubSearchEnv(**STATIONARY, action_mode="cell", travel_cost=False, cost_weight=0.0,
+                       detection_reward=2.0, detection_decay=decay, reward_mode=reward_mode)
+    H = env.scenario.horizon_steps
+    _, info = env.reset(seed=0)
+    target, before = info["target_cell"], 0.0
+    for k in range(1, 6):
+        _, r, terminated, _, info = env.step(target if k == 5 else (target + 1) % 100)
+        after = info["prob_success"]
+        p = (after - before) / (1.0 - before) if reward_mode == "expected" else k == 5
+        assert r == pytest.approx(2.0 * (1.0 - decay * k / H) * p, rel=1e-9, abs=1e-12), k
+        before = after
+    assert terminated
+
+
 # --------------------------------------------------------------------------- time paths
 @pytest.mark.parametrize("belief_mode", ["poisson", "particle"])
 def test_travel_path_equals_fixed_time_path_when_nothing_moves(belief_mode):

@@ -49,6 +49,7 @@ BAD_VALUES = {
     "detection_model": "psychic",
     "equipment": ("no-such-sonar",),
     "detection_reward": -1.0,
+    "detection_decay": 1.5,
     "cost_weight": -1.0,
     "randomize": "yes",
     "random_position_radius_m": -1.0,
