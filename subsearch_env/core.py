@@ -17,10 +17,11 @@ One step of environment b, at time t (the observation's time):
    survival map of past looks; particle mode: the particles drift) and updated with every
    look of the step (Bayes, q per look).
 4. Rewards: each target found pays ``detection_reward * (1 - d (t' - t0) / (horizon - t0))``
-   (d: ``detection_decay``, 1 by default) to every sonar (``reward_mode="expected"`` pays the belief's detection probability of the
-   step instead); each sonar is charged ``cost_weight * C_i * duration / step_s`` with C_i its
-   platform's normalised cost (eq 11). Terminated when every target is found; truncated when
-   t' reaches the horizon t0 + n t_i (a sweep that would end after it finds nothing).
+   (d: ``detection_decay``, 1 by default) to every sonar (``reward_mode="expected"`` pays
+   the belief's detection probability of the step instead); each sonar is charged
+   ``cost_weight * C_i * duration / step_s`` with C_i its platform's normalised cost (eq
+   11). Terminated when every target is found; truncated when t' reaches the horizon
+   t0 + n t_i (a sweep that would end after it finds nothing).
 
 When every step lasts exactly t_i (``move`` mode, or ``cell`` mode without travel cost) the
 step times are known at reset, so the targets' cells and the Poisson centres of the whole

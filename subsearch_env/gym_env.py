@@ -145,11 +145,11 @@ class SubSearchEnv(gym.Env):
 
     Finding the target pays ``detection_reward * (1 - d (t - t0) / (horizon - t0))``: more
     the earlier (d, the scenario's ``detection_decay``, is 1; with 0 every find pays alike
-    and, with ``cost_weight=0``, the return is the success). Every step costs ``cost_weight * C_i * duration / t_i`` with C_i the
-    platform's normalised cost (eq 11). ``reward_mode="expected"`` replaces the detection
-    indicator by its probability under the belief (belief mass swept times q): the same
-    expectation for a calibrated belief, with far less variance. Evaluation should score
-    the true event (``info["detected"]``).
+    and, with ``cost_weight=0``, the return is the success). Every step costs
+    ``cost_weight * C_i * duration / t_i`` with C_i the platform's normalised cost (eq 11).
+    ``reward_mode="expected"`` replaces the detection indicator by its probability under
+    the belief (belief mass swept times q): the same expectation for a calibrated belief,
+    with far less variance. Evaluation should score the true event (``info["detected"]``).
 
     ## Starting State
 

@@ -245,9 +245,10 @@ class MultiSonarEnv(ParallelEnv):
 
     Team reward, shared: each target found in the step pays
     ``detection_reward * (1 - d (t - t0) / (horizon - t0))`` to every agent (the earlier the
-    more; d is the scenario's ``detection_decay``, 1 by default; ``reward_mode="expected"`` pays the probability of detection under the belief
-    instead). Individual cost: each agent is charged its own platform's
-    ``cost_weight * C_i * duration / t_i`` (eq 11's normalised cost).
+    more; d is the scenario's ``detection_decay``, 1 by default; ``reward_mode="expected"``
+    pays the probability of detection under the belief instead). Individual cost: each
+    agent is charged its own platform's ``cost_weight * C_i * duration / t_i`` (eq 11's
+    normalised cost).
 
     ## Starting State
 
