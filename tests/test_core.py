@@ -268,8 +268,9 @@ def test_detection_decay_sets_what_a_late_find_pays(decay, reward_mode):
     H = env.scenario.horizon_steps
     _, info = env.reset(seed=0)
     target, before = info["target_cell"], 0.0
+    beside = (target + 1) % env.core.n_cells  # a cell that is not the target's
     for k in range(1, 6):
-        _, r, terminated, _, info = env.step(target if k == 5 else (target + 1) % 100)
+        _, r, terminated, _, info = env.step(target if k == 5 else beside)
         after = info["prob_success"]
         p = (after - before) / (1.0 - before) if reward_mode == "expected" else k == 5
         assert r == pytest.approx(2.0 * (1.0 - decay * k / H) * p, rel=1e-9, abs=1e-12), k
