@@ -974,3 +974,49 @@ def test_network_probe_fits_both_clones_and_refuses_unknown_settings(tmp_path, c
     assert dataclasses.replace(cnn, encoder="mlp", conv_channels=plain.conv_channels) == plain
     with pytest.raises(ValueError, match="unknown network settings \\['convs'\\]"):
         script.variant_settings(plain, ["convs=2"])
+
+
+def test_chunk_probe_labels_later_moves_within_episodes_and_plays_in_chunks(tmp_path, capsys):
+    """scripts/chunk_probe.py: the later moves of a sample are the same slot's moves on the
+    following rows while its episode lasts, and none after a restart; a run end to end fits
+    both clones and plays the predicting one by its own head and in chunks."""
+    probe = _script("clone_probe")
+    script = _script("chunk_probe")
+    a = _args(tmp_path / "c", sonars=2, num_envs=2, set=SHORT + ["agent_index=true"],
+              bc_policy="greedy", bc_steps=96, bc_data=str(tmp_path / "d.npz"))
+    from train.cloning import teacher_data
+
+    data = teacher_data(a)
+    slots = a.num_envs * a.sonars
+    f = probe.future_moves(data, slots, 3)
+    T = len(data.actions) // slots
+    time_ = data.obs["time"].reshape(T, slots)
+    A = data.actions.reshape(T, slots)
+    restarts = 0
+    for t in range(T - 2):
+        for s in range(slots):
+            for j in (1, 2):
+                row = t * slots + s
+                same = all(time_[t + i + 1, s] > time_[t + i, s] for i in range(j))
+                assert f.valid[row, j - 1] == same
+                restarts += not same
+                if same:
+                    assert f.actions[row, j - 1] == A[t + j, s]
+                    assert (f.masks[row, j - 1] == data.masks[(t + j) * slots + s]).all()
+    assert restarts and f.valid.any()  # both cases met
+    assert not f.valid[-slots:].any()  # nothing after the data's end
+    with pytest.raises(ValueError, match="C=1"):
+        probe.future_moves(data, slots, 1)
+    assert script.chunk_sizes(4) == [1, 2, 4] and script.chunk_sizes(6) == [1, 2, 4, 6]
+
+    (tmp_path / "args.json").write_text(json.dumps(dataclasses.asdict(a)))
+    argv = [str(tmp_path / "args.json"), "--data", str(tmp_path / "d.npz"), "--epochs", "1",
+            "--width", "16", "--episodes", "2", "--chunk", "3"]
+    assert script.main(argv) == 0
+    out = capsys.readouterr().out
+    for label in ("plain", "predicting, chunks of 1", "predicting, chunks of 2",
+                  "predicting, chunks of 3"):
+        assert f"{label}: success" in out
+    assert "predicting, chunks of 3 - plain:" in out
+    with pytest.raises(ValueError, match="--chunk: 1"):
+        script.main(argv[:-1] + ["1"])
