@@ -21,7 +21,9 @@ live SB3 model) into the safe format.
 Acting: deterministic, the argmax of the logits over the allowed actions (``move`` mode: the
 moves that stay on the grid, recomputed from the observed position, as the hand-made
 policies do). One agent's observation gives an int; the PettingZoo team's observations (a
-dict agent -> observation) one batched forward pass and a dict agent -> int. Each forward
+dict agent -> observation) one batched forward pass and a dict agent -> int, decoded as
+the card's ``"decoding"`` says (:mod:`agents.decoding`: ``"independent"``, each sonar's
+own argmax, when the card has none; ``"distinct"``, no two sonars sent to one cell). Each forward
 pass runs on one torch thread (the caller's thread count is restored after): batches this
 small gain little from a second thread on a quiet machine, and torch's spinning thread
 pool collapses when another process keeps a core busy. ``python benchmarks/multi_speed.py
@@ -43,6 +45,7 @@ import numpy as np
 import torch
 
 from .base import EnvSpec
+from .decoding import check_decoding, distinct_destinations
 from .networks import NetworkSettings, SearchActorCritic, from_sb3_state_dict
 
 __all__ = [
@@ -201,10 +204,14 @@ class PPOPolicy:
             ``spec.n_sonars`` (:data:`PRETRAINED`).
         network: an already built :class:`~agents.networks.SearchActorCritic` (instead of
             ``path``; used by the training script's validation).
+        decoding: how a team's moves are taken from the scores
+            (:data:`agents.decoding.DECODINGS`); default the card's ``"decoding"``, else
+            ``"independent"``. One sonar: the same either way.
     """
 
     def __init__(self, spec: EnvSpec, path: str | os.PathLike[str] | None = None,
-                 network: SearchActorCritic | None = None) -> None:
+                 network: SearchActorCritic | None = None,
+                 decoding: str | None = None) -> None:
         self.spec = spec
         self.card: dict[str, Any] = {}
         if network is None:
@@ -222,6 +229,7 @@ class PPOPolicy:
             else:
                 network, self.card = load_network(path)
         self.net = network
+        self.decoding = check_decoding(decoding or self.card.get("decoding", "independent"))
         s = network.settings
         if (s.nx, s.ny) != (spec.nx, spec.ny):
             raise ValueError(f"policy grid {s.nx}x{s.ny} does not match the env's "
@@ -241,13 +249,17 @@ class PPOPolicy:
     def reset(self, seed: int | None = None) -> None:
         """Nothing to reset: the policy is deterministic and memoryless."""
 
-    def _mask(self, position: torch.Tensor) -> torch.Tensor | None:
-        if self._masks is None:
-            return None
+    def _cells(self, position: torch.Tensor) -> torch.Tensor:
+        """(N,) int64 each agent's own cell (``ix + nx * iy``) from its observed position."""
         pos = position[:, 0] if position.dim() == 3 else position
         ix = torch.clamp((pos[:, 0] * self.spec.nx).floor().long(), 0, self.spec.nx - 1)
         iy = torch.clamp((pos[:, 1] * self.spec.ny).floor().long(), 0, self.spec.ny - 1)
-        return self._masks[ix + self.spec.nx * iy]
+        return ix + self.spec.nx * iy
+
+    def _mask(self, position: torch.Tensor) -> torch.Tensor | None:
+        if self._masks is None:
+            return None
+        return self._masks[self._cells(position)]
 
     def _check_keys(self, observation: Mapping[str, Any]) -> None:
         s = self.net.settings
@@ -277,5 +289,19 @@ class PPOPolicy:
         agents = list(observation)
         keys = observation[agents[0]].keys()
         batch = {k: np.stack([np.asarray(observation[a][k]) for a in agents]) for k in keys}
-        actions = self.act_batch(batch)
+        if self.decoding == "distinct" and self._masks is not None and len(agents) > 1:
+            actions = self.team_moves(batch, len(agents))
+        else:
+            actions = self.act_batch(batch)
         return {a: int(actions[i]) for i, a in enumerate(agents)}
+
+    def team_moves(self, observations: Mapping[str, Any], n_sonars: int) -> np.ndarray:
+        """(N,) int64 moves of a batch of whole teams (rows team-major, each team's sonars
+        in index order) by the ``"distinct"`` decoding (:mod:`agents.decoding`)."""
+        self._check_keys(observations)
+        t = observation_tensors(observations, batch=True)
+        with one_thread(), torch.no_grad():
+            scores = self.net.logits(t)
+        cells = self._cells(t["position"])
+        scores = scores.masked_fill(~self._masks[cells], float("-inf")).numpy()
+        return distinct_destinations(scores, cells.numpy(), self.spec.nx, n_sonars)
