@@ -25,6 +25,7 @@ DECODINGS = ("independent", "distinct")
 
 
 def check_decoding(decoding: str) -> str:
+    """``decoding`` if it is one of :data:`DECODINGS`, else a ValueError naming it."""
     if decoding not in DECODINGS:
         raise ValueError(f"decoding={decoding!r}: allowed {list(DECODINGS)}")
     return decoding
@@ -59,3 +60,23 @@ def distinct_destinations(scores: np.ndarray, cells: np.ndarray, nx: int,
         stuck = ~np.isfinite(free.max(1))
         moves[:, k] = np.where(stuck, s[:, k].argmax(1), best)
     return moves.reshape(N)
+
+
+def own_cells(position: np.ndarray, nx: int, ny: int) -> np.ndarray:
+    """(N,) int64 each agent's own cell (``ix + nx * iy``) from its observed ``position``
+    ((N, K, 2) team rows, own first, or (N, 2); cell centres as fractions of the grid)."""
+    pos = np.asarray(position)
+    pos = pos[:, 0] if pos.ndim == 3 else pos
+    ix = np.clip(np.floor(pos[:, 0] * nx).astype(np.int64), 0, nx - 1)
+    iy = np.clip(np.floor(pos[:, 1] * ny).astype(np.int64), 0, ny - 1)
+    return ix + nx * iy
+
+
+def decode(scores: np.ndarray, position: np.ndarray, nx: int, ny: int, n_sonars: int,
+           decoding: str) -> np.ndarray:
+    """(N,) int64 moves from masked ``scores`` (N, 9) (disallowed moves at ``-inf``) of whole
+    teams (rows team-major), by ``decoding``: each row's argmax, or
+    :func:`distinct_destinations` of the cells in ``position``."""
+    if check_decoding(decoding) == "independent" or n_sonars == 1:
+        return np.asarray(scores).argmax(1).astype(np.int64)
+    return distinct_destinations(scores, own_cells(position, nx, ny), nx, n_sonars)

@@ -45,7 +45,7 @@ import numpy as np
 import torch
 
 from .base import EnvSpec
-from .decoding import check_decoding, distinct_destinations
+from .decoding import check_decoding, decode, own_cells
 from .networks import NetworkSettings, SearchActorCritic, from_sb3_state_dict
 
 __all__ = [
@@ -249,17 +249,11 @@ class PPOPolicy:
     def reset(self, seed: int | None = None) -> None:
         """Nothing to reset: the policy is deterministic and memoryless."""
 
-    def _cells(self, position: torch.Tensor) -> torch.Tensor:
-        """(N,) int64 each agent's own cell (``ix + nx * iy``) from its observed position."""
-        pos = position[:, 0] if position.dim() == 3 else position
-        ix = torch.clamp((pos[:, 0] * self.spec.nx).floor().long(), 0, self.spec.nx - 1)
-        iy = torch.clamp((pos[:, 1] * self.spec.ny).floor().long(), 0, self.spec.ny - 1)
-        return ix + self.spec.nx * iy
-
     def _mask(self, position: torch.Tensor) -> torch.Tensor | None:
         if self._masks is None:
             return None
-        return self._masks[self._cells(position)]
+        return self._masks[torch.as_tensor(own_cells(position.numpy(), self.spec.nx,
+                                                     self.spec.ny))]
 
     def _check_keys(self, observation: Mapping[str, Any]) -> None:
         s = self.net.settings
@@ -302,6 +296,6 @@ class PPOPolicy:
         t = observation_tensors(observations, batch=True)
         with one_thread(), torch.no_grad():
             scores = self.net.logits(t)
-        cells = self._cells(t["position"])
-        scores = scores.masked_fill(~self._masks[cells], float("-inf")).numpy()
-        return distinct_destinations(scores, cells.numpy(), self.spec.nx, n_sonars)
+        scores = scores.masked_fill(~self._mask(t["position"]), float("-inf")).numpy()
+        return decode(scores, t["position"].numpy(), self.spec.nx, self.spec.ny, n_sonars,
+                      "distinct")

@@ -133,6 +133,14 @@ def test_team_training_and_evaluation(tmp_path):
 
     assert same(ev2.summary[named]) == same(ev.summary["ppo"])
     assert ev2.summary[named]["label"] == named
+    assert json.loads(res.policy.with_suffix(".json").read_text())["decoding"] == "independent"
+    assert policy.decoding == "independent"
+    # --decoding distinct: validated so, and the exported card plays so
+    res = train(_args(tmp_path / "distinct", sonars=2, num_envs=4, total_timesteps=256,
+                      eval_every=256, eval_episodes=4, decoding="distinct"))
+    card = json.loads(res.policy.with_suffix(".json").read_text())
+    assert card["decoding"] == "distinct" and "--decoding distinct" in card["training"]["command"]
+    assert make_policy("ppo", env=env, path=res.policy).decoding == "distinct"
 
 
 def test_seed_ranges_are_disjoint():
@@ -460,7 +468,8 @@ def test_clone_fit_one_pass_cosine_schedule_and_threads(tmp_path):
                        (dict(bc_threads=-1), "bc_threads=-1"),
                        (dict(bc_learning_rate=0.0), "bc_learning_rate=0.0"),
                        (dict(dagger_learning_rate=-1e-4), "dagger_learning_rate=-0.0001"),
-                       (dict(dagger_learning_rate=float("nan")), "dagger_learning_rate=nan")):
+                       (dict(dagger_learning_rate=float("nan")), "dagger_learning_rate=nan"),
+                       (dict(decoding="joint"), "decoding='joint'")):
         with pytest.raises(ValueError, match=match):
             check_args(_args(tmp_path / "bad", **bad))
 
@@ -769,6 +778,27 @@ def test_averaging_probe_groups(tmp_path, capsys):
                         "--episodes", "3", "--eval-seed", "1"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert len(lines) == 2 and "minus the first group" in lines[1]
+    # '#distinct': the team's moves never send two sonars to one cell, here where the
+    # teams start with both sonars in one cell
+    from agents.decoding import own_cells
+    from train.play import network_moves
+
+    with torch.no_grad():
+        distinct = script.group_moves(script.load_group(files["a"] + "#distinct"), obs, mask,
+                                      script.split_decoding(files["a"] + "#distinct")[1], 2)
+        own = script.group_moves(script.load_group(files["a"]), obs, mask)
+        net = script.load_group(files["a"])[0]
+        assert (network_moves(net, "distinct", 2)(obs, mask) == distinct).all()
+        assert (network_moves(net)(obs, mask) == own).all()
+    assert mask[rows, distinct].all()
+    cells = own_cells(obs["position"], base.nx, base.ny)
+    from subsearch_env.grid import MOVES
+
+    dest = cells % base.nx + MOVES[distinct, 0] + base.nx * (cells // base.nx + MOVES[distinct, 1])
+    assert (dest[0::2] != dest[1::2]).all()
+    assert (cells[0::2] == cells[1::2]).all()  # the test means something: stacked at the start
+    with pytest.raises(ValueError, match="decoding='joint'"):
+        script.split_decoding(files["a"] + "#joint")
 
 
 def test_soft_labels_share_equal_values_and_drop_what_the_beam_dropped():

@@ -18,6 +18,7 @@ from train.play import (
     TRAIN_SEED_BASE,
     RunArgs,
     batch_env,
+    network_moves,
     use_threads,
     validate,
     validation_seeds,
@@ -285,7 +286,8 @@ def dagger_rollouts(net, a: RunArgs, round_: int) -> TeacherData:
     """DAgger's data for round ``round_`` (a student roll-in, a teacher roll-out): the first
     episode of each of ``a.dagger_episodes`` new training streams (a stream of their own per
     round), ``a.num_envs`` at a time. In each, ``net`` (a
-    :class:`~agents.networks.SearchActorCritic`, deterministic) plays up to a switch step
+    :class:`~agents.networks.SearchActorCritic`, deterministic, decoded by ``a.decoding``)
+    plays up to a switch step
     drawn uniformly from [``a.dagger_switch_from`` * horizon, horizon); there the teacher
     ``a.bc_policy`` takes over (its ``reset()``: a policy that keeps a plan, the planner,
     plans again from the state the student left) and plays to the episode's end. The
@@ -294,9 +296,9 @@ def dagger_rollouts(net, a: RunArgs, round_: int) -> TeacherData:
     import torch
 
     from agents import EnvSpec, make_policy
-    from agents.ppo import observation_tensors
 
     K = a.sonars
+    student = network_moves(net, a.decoding, K)  # the policy as it will play
     seeds, _ = dagger_starts(a, round_, 1)
     switches = None  # every round's switch steps, once the env gives the horizon
     parts: list[tuple] = []
@@ -315,8 +317,7 @@ def dagger_rollouts(net, a: RunArgs, round_: int) -> TeacherData:
         values = np.zeros((n * K, mask.shape[1]), dtype=np.float32)
         while live.any():
             with torch.no_grad():
-                acts = net.act(observation_tensors(obs, batch=True),
-                               torch.as_tensor(np.asarray(mask, dtype=bool))).numpy()
+                acts = student(obs, mask)
             teach = live & (t >= switch)
             for b in np.flatnonzero(teach):
                 if t == switch[b]:

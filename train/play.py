@@ -143,16 +143,26 @@ def first_episodes(act, a: RunArgs, seeds: list[int]) -> tuple[np.ndarray, np.nd
     return success, ret
 
 
-def network_moves(net):
+def network_moves(net, decoding: str = "independent", n_sonars: int = 1):
     """``act(obs, mask)`` for :func:`first_episodes`: the deterministic masked moves of
-    ``net`` (a :class:`~agents.networks.SearchActorCritic`) on a batch."""
+    ``net`` (a :class:`~agents.networks.SearchActorCritic`) on a batch of whole teams of
+    ``n_sonars``, decoded by ``decoding`` (:mod:`agents.decoding`)."""
     import torch
 
+    from agents.decoding import check_decoding, decode
     from agents.ppo import observation_tensors
 
+    check_decoding(decoding)
+    s = net.settings
+
     def act(obs, mask):
-        return net.act(observation_tensors(obs, batch=True),
-                       torch.as_tensor(np.asarray(mask, dtype=bool))).numpy()
+        t = observation_tensors(obs, batch=True)
+        allowed = torch.as_tensor(np.asarray(mask, dtype=bool))
+        if decoding == "independent" or n_sonars == 1:
+            return net.act(t, allowed).numpy()
+        with torch.no_grad():
+            scores = net.logits(t).masked_fill(~allowed, float("-inf")).numpy()
+        return decode(scores, obs["position"], s.nx, s.ny, n_sonars, decoding)
 
     return act
 
@@ -163,5 +173,5 @@ def validate(net, a: RunArgs, seeds: list[int]) -> dict[str, float]:
     import torch
 
     with torch.no_grad():
-        success, ret = first_episodes(network_moves(net), a, seeds)
+        success, ret = first_episodes(network_moves(net, a.decoding, a.sonars), a, seeds)
     return {"success_rate": float(success.mean()), "mean_return": float(ret.mean())}

@@ -122,6 +122,12 @@ class Args:
     initialisation of each layer, from which a fit to a teacher (--bc-steps) gets closer to
     it (session 16: 73.0% against 72.4% agreement with the team planner on the same
     samples; docs/training.md)."""
+    decoding: str = "independent"
+    """K > 1: how the team's moves are taken from the network's scores where it plays
+    deterministically (DAgger's roll-ins, the validations) and in the card of the exported
+    policy: "independent", each sonar's own argmax; "distinct", no two sonars sent to one
+    cell (agents.decoding; session 19). PPO's rollouts sample each sonar's move on its own
+    either way."""
     checkpoint_every: int = 100_000
     """Write checkpoint.zip every this many agent steps."""
     eval_every: int = 50_000
@@ -243,6 +249,10 @@ def check_args(a: Args) -> None:
     if not (math.isfinite(a.dagger_learning_rate) and a.dagger_learning_rate >= 0):
         raise ValueError(f"dagger_learning_rate={a.dagger_learning_rate!r}: expected a finite "
                          "number >= 0 (0: as bc_learning_rate)")
+    from agents.decoding import DECODINGS  # here: the package is slow to import
+
+    if a.decoding not in DECODINGS:
+        raise ValueError(f"decoding={a.decoding!r} is not one of {list(DECODINGS)}")
     if a.bc_schedule not in BC_SCHEDULES:
         raise ValueError(f"bc_schedule={a.bc_schedule!r} is not one of {list(BC_SCHEDULES)}")
     if a.bc_augment not in BC_AUGMENTS:
@@ -318,6 +328,7 @@ def model_card(a: Args, model, wall_s: float, validation: dict | None,
             "reward_mode": a.reward_mode,
             "action_mode": overrides_of(a.set).get("action_mode", "move"),
         },
+        "decoding": a.decoding,
         "observation_space": {k: list(s.shape) for k, s in venv.observation_space.spaces.items()},
         "training": {
             "command": shlex.join(["subsearch", "train", *_argv_of(a)]),
