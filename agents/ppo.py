@@ -8,7 +8,9 @@ The safe format (what ``agents/pretrained/`` ships and ``subsearch train`` write
   and runs no code from the file;
 * ``NAME.json`` beside it, the model card: ``{"format": "subsearch-ppo/1", "network":
   NetworkSettings.to_dict(), "env": {"scenario", "n_sonars", "action_mode", "reward_mode",
-  "overrides"}, "observation_space": {key: shape}, "training": {...}, "evaluation": ...}``.
+  "overrides"}, "decoding": "independent" | "distinct" (teams; optional, default
+  "independent"), "observation_space": {key: shape}, "training": {...}, "evaluation":
+  ...}``.
   The network is rebuilt from our own code (:class:`~agents.networks.NetworkSettings`).
 
 ``make_policy("ppo", env=env)`` loads the shipped policy for the env's number of sonars
