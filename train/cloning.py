@@ -286,9 +286,9 @@ def dagger_rollouts(net, a: RunArgs, round_: int) -> TeacherData:
     """DAgger's data for round ``round_`` (a student roll-in, a teacher roll-out): the first
     episode of each of ``a.dagger_episodes`` new training streams (a stream of their own per
     round), ``a.num_envs`` at a time. In each, ``net`` (a
-    :class:`~agents.networks.SearchActorCritic`, deterministic, decoded by ``a.decoding``)
-    plays up to a switch step
-    drawn uniformly from [``a.dagger_switch_from`` * horizon, horizon); there the teacher
+    :class:`~agents.networks.SearchActorCritic`, deterministic, its team's moves decoded by
+    ``a.decoding``) plays up to a switch step drawn uniformly from
+    [``a.dagger_switch_from`` * horizon, horizon); there the teacher
     ``a.bc_policy`` takes over (its ``reset()``: a policy that keeps a plan, the planner,
     plans again from the state the student left) and plays to the episode's end. The
     teacher's steps are the samples, as in :func:`teacher_rollouts` (observations, actions,
