@@ -1050,3 +1050,22 @@ def test_chunk_probe_labels_later_moves_within_episodes_and_plays_in_chunks(tmp_
     assert "predicting, chunks of 3 - plain:" in out
     with pytest.raises(ValueError, match="--chunk: 1"):
         script.main(argv[:-1] + ["1"])
+
+
+def test_team_spread_counts_stacked_sonars_and_the_decoded_policy_never_stacks(capsys):
+    """scripts/team_spread.py: distinct cells and nearest-teammate distances of a cell
+    track; end to end, the shipped team policy decoded 'distinct' has no stacked step."""
+    script = _script("team_spread")
+    nx = 10
+    track = np.array([[0, 0, 0, 0], [0, 1, 0, 12], [5, 7, 27, 99]])  # (T = 3, K = 4)
+    distinct, nearest = script.spread(track, nx)
+    assert distinct.tolist() == [1, 3, 4]
+    # step 1: cells (0,0) (1,0) (0,0) (2,1): each one's nearest 0, 1, 0, 1
+    assert nearest.tolist() == [0.0, 0.5, pytest.approx((2 + 2 + 2 + 7) / 4)]
+    assert script.main(["--episodes", "1", "--policies", "greedy,ppo"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0].startswith("greedy: success") and "ppo: success" in lines[1]
+    assert "steps with sonars stacked 0.0%" in lines[1]
+    with pytest.raises(ValueError, match="'sweep' is not one of"):
+        script.main(["--episodes", "1", "--policies", "greedy",
+                     "--policy-set", "sweep.lane=2"])
