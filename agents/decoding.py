@@ -11,7 +11,8 @@ team planner it imitates almost never).
 destination no earlier sonar of its team has taken this step: the most probable joint move
 under the network's factorised policy among those that send no two sonars to one cell,
 found greedily in sonar order. It reads only the scores and each sonar's own cell (from its
-observation); no model, no look-ahead.
+observation); no model, no look-ahead. It needs the whole team at once: a policy asked for
+one agent's move (the AEC env, agent by agent) plays that sonar's own argmax.
 """
 
 from __future__ import annotations
