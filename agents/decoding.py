@@ -7,12 +7,13 @@ they stay stacked and sweep the same water twice (``docs/training.md``, session 
 shipped team policy has two sonars in one cell at about a quarter of its late steps, the
 team planner it imitates almost never).
 
-``"distinct"`` takes the sonars in index order, each its best allowed move among those whose
-destination no earlier sonar of its team has taken this step: the most probable joint move
-under the network's factorised policy among those that send no two sonars to one cell,
-found greedily in sonar order. It reads only the scores and each sonar's own cell (from its
-observation); no model, no look-ahead. It needs the whole team at once: a policy asked for
-one agent's move (the AEC env, agent by agent) plays that sonar's own argmax.
+``"distinct"`` takes the sonars in index order, each its best allowed move among those
+whose destination no earlier sonar of its team has taken this step: a greedy search, in
+sonar order, for the most probable joint move under the network's factorised policy among
+those that send no two sonars to one cell (not always that move: sonar 0 never gives way).
+It reads only the scores and each sonar's own cell (from its observation); no model, no
+look-ahead. It needs the whole team at once: a policy asked for one agent's move (the AEC
+env, agent by agent) plays that sonar's own argmax.
 """
 
 from __future__ import annotations
