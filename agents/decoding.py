@@ -4,16 +4,16 @@ A parameter-shared network scores each sonar's 9 moves from that sonar's observa
 the usual deterministic play takes each sonar's best move on its own (``"independent"``).
 Sonars that share a cell see nearly the same observation and then choose the same move, so
 they stay stacked and sweep the same water twice (``docs/training.md``, session 19: the
-shipped team policy has two sonars in one cell at about a quarter of its late steps, the
-team planner it imitates almost never).
+shipped team network's own argmax has two sonars in one cell at a quarter to a third of
+its late steps, the team planner it imitates seldom).
 
 ``"distinct"`` takes the sonars in index order, each its best allowed move among those
-whose destination no earlier sonar of its team has taken this step: a greedy search, in
-sonar order, for the most probable joint move under the network's factorised policy among
-those that send no two sonars to one cell (not always that move: sonar 0 never gives way).
-It reads only the scores and each sonar's own cell (from its observation); no model, no
-look-ahead. It needs the whole team at once: a policy asked for one agent's move (the AEC
-env, agent by agent) plays that sonar's own argmax.
+whose destination no earlier sonar of its team has taken this step: a greedy
+approximation, in sonar order, of the most probable joint move under the network's
+factorised policy among those that send no two sonars to one cell (not always that move:
+sonar 0 never gives way). It reads only the scores and each sonar's own cell (from its
+observation); no model, no look-ahead. It needs the whole team at once: a policy asked for
+one agent's move (the AEC env, agent by agent) plays that sonar's own argmax.
 """
 
 from __future__ import annotations
