@@ -208,10 +208,16 @@ def _cells_from_positions(spec: EnvSpec, positions: np.ndarray) -> np.ndarray:
         ix = min(max(int(pos[0] * spec.nx), 0), spec.nx - 1)
         iy = min(max(int(pos[1] * spec.ny), 0), spec.ny - 1)
         return np.array([ix + spec.nx * iy], dtype=np.int64)
-    pos = pos.reshape(-1, 2)
-    ix = np.clip(np.floor(pos[:, 0] * spec.nx), 0, spec.nx - 1).astype(np.int64)
-    iy = np.clip(np.floor(pos[:, 1] * spec.ny), 0, spec.ny - 1).astype(np.int64)
-    return ix + spec.nx * iy
+    return cells_of_positions(pos.reshape(-1, 2), spec.nx, spec.ny)
+
+
+def cells_of_positions(positions: np.ndarray, nx: int, ny: int) -> np.ndarray:
+    """(N,) int64 flat labels (``ix + nx * iy``) of (N, 2) normalised cell-centre positions
+    on an ``nx`` x ``ny`` grid."""
+    pos = np.asarray(positions, dtype=np.float64)
+    ix = np.clip(np.floor(pos[:, 0] * nx), 0, nx - 1).astype(np.int64)
+    iy = np.clip(np.floor(pos[:, 1] * ny), 0, ny - 1).astype(np.int64)
+    return ix + nx * iy
 
 
 def env_core(env: Any, index: int, why: str) -> tuple[Any, int]:

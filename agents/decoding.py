@@ -22,6 +22,8 @@ import numpy as np
 
 from subsearch_env.grid import MOVES
 
+from .base import cells_of_positions
+
 #: the decodings a team policy accepts (module docstring)
 DECODINGS = ("independent", "distinct")
 
@@ -68,10 +70,7 @@ def own_cells(position: np.ndarray, nx: int, ny: int) -> np.ndarray:
     """(N,) int64 each agent's own cell (``ix + nx * iy``) from its observed ``position``
     ((N, K, 2) team rows, own first, or (N, 2); cell centres as fractions of the grid)."""
     pos = np.asarray(position)
-    pos = pos[:, 0] if pos.ndim == 3 else pos
-    ix = np.clip(np.floor(pos[:, 0] * nx).astype(np.int64), 0, nx - 1)
-    iy = np.clip(np.floor(pos[:, 1] * ny).astype(np.int64), 0, ny - 1)
-    return ix + nx * iy
+    return cells_of_positions(pos[:, 0] if pos.ndim == 3 else pos, nx, ny)
 
 
 def decode(scores: np.ndarray, position: np.ndarray, nx: int, ny: int, n_sonars: int,

@@ -267,12 +267,20 @@ class PPOPolicy:
                            f"with: make the env with {hint or 'the options of its model card'}"
                            " (subsearch evaluate adds them itself)")
 
-    def act_batch(self, observations: Mapping[str, Any]) -> np.ndarray:
-        """(N,) int64 actions of a batch of observations (arrays with a leading axis)."""
+    def act_batch(self, observations: Mapping[str, Any], n_sonars: int = 1) -> np.ndarray:
+        """(N,) int64 actions of a batch of observations (arrays with a leading axis). With
+        ``n_sonars`` > 1 the rows are whole teams (team-major, each team's sonars in index
+        order), their moves decoded as :attr:`decoding` says (:mod:`agents.decoding`)."""
         self._check_keys(observations)
         t = observation_tensors(observations, batch=True)
+        mask = self._mask(t["position"])
         with one_thread():
-            return self.net.act(t, self._mask(t["position"])).numpy()
+            if self.decoding == "independent" or n_sonars == 1 or mask is None:
+                return self.net.act(t, mask).numpy()
+            with torch.no_grad():
+                scores = self.net.logits(t).masked_fill(~mask, float("-inf")).numpy()
+        return decode(scores, t["position"].numpy(), self.spec.nx, self.spec.ny, n_sonars,
+                      self.decoding)
 
     def act(self, observation: Mapping[str, Any], info: Any = None) -> Any:
         """Gymnasium: an int; PettingZoo team (dict agent -> observation): dict agent -> int.
@@ -285,19 +293,5 @@ class PPOPolicy:
         agents = list(observation)
         keys = observation[agents[0]].keys()
         batch = {k: np.stack([np.asarray(observation[a][k]) for a in agents]) for k in keys}
-        if self.decoding == "distinct" and self._masks is not None and len(agents) > 1:
-            actions = self.team_moves(batch, len(agents))
-        else:
-            actions = self.act_batch(batch)
+        actions = self.act_batch(batch, len(agents))
         return {a: int(actions[i]) for i, a in enumerate(agents)}
-
-    def team_moves(self, observations: Mapping[str, Any], n_sonars: int) -> np.ndarray:
-        """(N,) int64 moves of a batch of whole teams (rows team-major, each team's sonars
-        in index order) by the ``"distinct"`` decoding (:mod:`agents.decoding`)."""
-        self._check_keys(observations)
-        t = observation_tensors(observations, batch=True)
-        with one_thread(), torch.no_grad():
-            scores = self.net.logits(t)
-        scores = scores.masked_fill(~self._mask(t["position"]), float("-inf")).numpy()
-        return decode(scores, t["position"].numpy(), self.spec.nx, self.spec.ny, n_sonars,
-                      "distinct")
