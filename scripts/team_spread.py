@@ -39,7 +39,7 @@ def play(name: str, seeds: list[int], sonars: int, kwargs: dict) -> dict:
     from agents import make_policy
     from agents.ppo import PRETRAINED_DIR
     from subsearch_env import parallel_env
-    from train.evaluate import _policy_info, policy_seed
+    from train.evaluate import team_episode
 
     card = json.loads((PRETRAINED_DIR / "ppo-benchmark-k4.json").read_text())
     env = parallel_env(n_sonars=sonars, scenario="benchmark", **card["env"]["overrides"])
@@ -47,19 +47,16 @@ def play(name: str, seeds: list[int], sonars: int, kwargs: dict) -> dict:
     policy = make_policy(name, env=env, **kwargs)
     found, distinct, nearest, by_step = [], [], [], {}
     for s in seeds:
-        obs, infos = env.reset(seed=s)
-        policy.reset(seed=policy_seed(s))
         track = []
-        while env.agents:
-            obs, _, _, _, infos = env.step(
-                policy.act(obs, {a: _policy_info(v) for a, v in infos.items()}))
+        for _, infos in team_episode(env, policy, s):
             track.append(core.sonar_cell[0].copy())
+            last = infos
         n, d = spread(np.array(track), core.nx)
         distinct.append(n)
         nearest.append(d)
         for t, v in enumerate(n):
             by_step.setdefault(t, []).append(v)
-        found.append(bool(next(iter(infos.values()))["detected"]))
+        found.append(bool(next(iter(last.values()))["detected"]))
     env.close()
     n = np.concatenate(distinct)
     return {"success": float(np.mean(found)), "stacked_steps": float(np.mean(n < sonars)),

@@ -50,7 +50,7 @@ import math
 import os
 import warnings
 import zlib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -123,6 +123,19 @@ def policy_seed(env_seed: int) -> int:
 
 def _policy_info(info: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in info.items() if k != "target_cell"}
+
+
+def team_episode(env: Any, policy: Any, seed: int) -> Iterator[tuple[dict, dict]]:
+    """Play one episode of the PettingZoo team env ``env`` (reset with ``seed``) with
+    ``policy`` (reset with :func:`policy_seed`, shown each agent's info without
+    ``target_cell``); yields each step's ``(rewards, infos)`` by agent, the env's state
+    (its core) as the step left it."""
+    obs, infos = env.reset(seed=seed)
+    policy.reset(seed=policy_seed(seed))
+    while env.agents:
+        actions = policy.act(obs, {a: _policy_info(v) for a, v in infos.items()})
+        obs, rewards, _, _, infos = env.step(actions)
+        yield rewards, infos
 
 
 class _SlotInfo(Mapping):
@@ -269,13 +282,8 @@ def _play_team(policy, seeds, scenario, sonars, env_kw, policy_kwargs, on_episod
     t0 = env.unwrapped.scenario.t0_s
     pol = make_policy(policy, env=env, **policy_kwargs)
     for i, s in enumerate(seeds):
-        obs, infos = env.reset(seed=s)
-        pol.reset(seed=policy_seed(s))
-        total, steps = 0.0, 0
-        last = None
-        while env.agents:
-            actions = pol.act(obs, {a: _policy_info(v) for a, v in infos.items()})
-            obs, rewards, _, _, infos = env.step(actions)
+        total, steps, last = 0.0, 0, None
+        for rewards, infos in team_episode(env, pol, s):
             total += float(np.mean(list(rewards.values())))
             steps += 1
             last = infos

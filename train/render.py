@@ -48,7 +48,7 @@ def play_frames(policy: str = "greedy", seed: int = 0, *, scenario: str = "bench
     from agents import make_policy
     from subsearch_env import SubSearchEnv, parallel_env
     from subsearch_env.render import render_frame
-    from train.evaluate import _policy_info, policy_seed
+    from train.evaluate import _policy_info, policy_seed, team_episode
 
     kw = dict(overrides or {})
     frames: list[Frame] = []
@@ -66,12 +66,8 @@ def play_frames(policy: str = "greedy", seed: int = 0, *, scenario: str = "bench
                                 float(info["elapsed_s"]) / 3600.0, bool(info["detected"])))
     else:
         env = parallel_env(n_sonars=sonars, scenario=scenario, **kw)
-        obs, infos = env.reset(seed=seed)
         pol = make_policy(policy, env=env, **(policy_kwargs or {}))
-        pol.reset(seed=policy_seed(seed))
-        while env.agents:
-            actions = pol.act(obs, {a: _policy_info(v) for a, v in infos.items()})
-            obs, _, _, _, infos = env.step(actions)
+        for _, infos in team_episode(env, pol, seed):
             first = next(iter(infos.values()))
             core = env.unwrapped.core
             frames.append(Frame(render_frame(core, 0), int(first["step"]),
