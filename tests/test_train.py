@@ -1069,3 +1069,34 @@ def test_team_spread_counts_stacked_sonars_and_the_decoded_policy_never_stacks(c
     with pytest.raises(ValueError, match="'sweep' is not one of"):
         script.main(["--episodes", "1", "--policies", "greedy",
                      "--policy-set", "sweep.lane=2"])
+
+
+def test_late_distinct_probe_plays_the_own_argmax_before_its_start_step(capsys):
+    """scripts/late_distinct_probe.py: before the start step each sonar plays its own
+    argmax, from it on the team is decoded 'distinct'; end to end it prints each start and
+    the paired difference."""
+    from subsearch_env.scenario import load_scenario
+    from train.play import batch_env, network_moves
+
+    script = _script("late_distinct_probe")
+    card = PRETRAINED_DIR / "ppo-benchmark-k4.json"
+    a = _script("clone_probe").probe_args(str(card))
+    net, _ = load_network(card.with_suffix(".pt"))
+    env, obs, mask, step = batch_env(a, validation_seeds(3, 4))
+    own, distinct = network_moves(net, "independent", 4), network_moves(net, "distinct", 4)
+    with torch.no_grad():
+        for t in range(3):  # the team starts stacked: the decodings differ at step 0
+            horizon = load_scenario(a.scenario).horizon_steps
+            late = script.late_distinct_moves(net, 4, horizon, 1)(obs, mask)
+            ref = (own if t < 1 else distinct)(obs, mask)
+            np.testing.assert_array_equal(late, ref)
+            if t == 0:
+                assert (own(obs, mask) != distinct(obs, mask)).any()
+            obs, mask, *_ = step(late)
+    env.close()
+    assert script.main([str(card), "--episodes", "2", "--eval-seed", "3",
+                        "--starts", "0,99"]) == 0
+    out = capsys.readouterr().out
+    assert "distinct from step 0: success" in out and "from step 99 - from step 0:" in out
+    with pytest.raises(ValueError, match="--starts"):
+        script.main([str(card), "--episodes", "2", "--eval-seed", "3", "--starts", "-1"])
