@@ -180,6 +180,18 @@ def observation_tensors(obs: Mapping[str, Any], batch: bool) -> dict[str, torch.
     return out
 
 
+def masked_scores(net: SearchActorCritic, t: Mapping[str, torch.Tensor],
+                  allowed: torch.Tensor | None) -> np.ndarray:
+    """(N, n_actions) float32 logits of ``net`` on the tensors ``t``, the actions ``allowed``
+    (an (N, n_actions) bool tensor; None: all) leaves at ``-inf``: what
+    :func:`agents.decoding.decode` takes."""
+    with torch.no_grad():
+        logits = net.logits(t)
+    if allowed is not None:
+        logits = logits.masked_fill(~allowed, float("-inf"))
+    return logits.numpy()
+
+
 @contextmanager
 def one_thread() -> Iterator[None]:
     """Torch on one intra-op thread inside the block, the caller's count restored after
@@ -275,12 +287,10 @@ class PPOPolicy:
         t = observation_tensors(observations, batch=True)
         mask = self._mask(t["position"])
         with one_thread():
-            if self.decoding == "independent" or n_sonars == 1 or mask is None:
-                return self.net.act(t, mask).numpy()
-            with torch.no_grad():
-                scores = self.net.logits(t).masked_fill(~mask, float("-inf")).numpy()
+            scores = masked_scores(self.net, t, mask)
+        decoding = self.decoding if mask is not None else "independent"  # cell mode: no moves
         return decode(scores, t["position"].numpy(), self.spec.nx, self.spec.ny, n_sonars,
-                      self.decoding)
+                      decoding)
 
     def act(self, observation: Mapping[str, Any], info: Any = None) -> Any:
         """Gymnasium: an int; PettingZoo team (dict agent -> observation): dict agent -> int.

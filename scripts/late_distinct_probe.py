@@ -30,22 +30,22 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 def late_distinct_moves(net, n_sonars: int, horizon_steps: int, start: int):
     """``act(obs, mask)`` for :func:`train.play.first_episodes`: each sonar's own argmax
-    before team step ``start``, the ``distinct`` decoding from it on."""
-    independent = _moves(net, "independent", n_sonars)
-    distinct = _moves(net, "distinct", n_sonars)
+    before team step ``start``, the ``distinct`` decoding from it on (one forward pass)."""
+    import torch
+
+    from agents.decoding import decode
+    from agents.ppo import masked_scores, observation_tensors
+
+    s = net.settings
 
     def act(obs, mask):
+        scores = masked_scores(net, observation_tensors(obs, batch=True),
+                               torch.as_tensor(np.asarray(mask, dtype=bool)))
+        distinct = decode(scores, obs["position"], s.nx, s.ny, n_sonars, "distinct")
         step = np.rint(np.asarray(obs["time"])[:, 0] * horizon_steps).astype(int)
-        a, b = independent(obs, mask), distinct(obs, mask)
-        return np.where(step >= start, b, a)
+        return np.where(step >= start, distinct, scores.argmax(1))
 
     return act
-
-
-def _moves(net, decoding, n_sonars):
-    from train.play import network_moves
-
-    return network_moves(net, decoding, n_sonars)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1084,9 +1084,9 @@ def test_late_distinct_probe_plays_the_own_argmax_before_its_start_step(capsys):
     net, _ = load_network(card.with_suffix(".pt"))
     env, obs, mask, step = batch_env(a, validation_seeds(3, 4))
     own, distinct = network_moves(net, "independent", 4), network_moves(net, "distinct", 4)
+    horizon = load_scenario(a.scenario).horizon_steps
     with torch.no_grad():
         for t in range(3):  # the team starts stacked: the decodings differ at step 0
-            horizon = load_scenario(a.scenario).horizon_steps
             late = script.late_distinct_moves(net, 4, horizon, 1)(obs, mask)
             ref = (own if t < 1 else distinct)(obs, mask)
             np.testing.assert_array_equal(late, ref)

@@ -150,18 +150,14 @@ def network_moves(net, decoding: str = "independent", n_sonars: int = 1):
     import torch
 
     from agents.decoding import check_decoding, decode
-    from agents.ppo import observation_tensors
+    from agents.ppo import masked_scores, observation_tensors
 
     check_decoding(decoding)
     s = net.settings
 
     def act(obs, mask):
-        t = observation_tensors(obs, batch=True)
-        allowed = torch.as_tensor(np.asarray(mask, dtype=bool))
-        if decoding == "independent" or n_sonars == 1:
-            return net.act(t, allowed).numpy()
-        with torch.no_grad():
-            scores = net.logits(t).masked_fill(~allowed, float("-inf")).numpy()
+        scores = masked_scores(net, observation_tensors(obs, batch=True),
+                               torch.as_tensor(np.asarray(mask, dtype=bool)))
         return decode(scores, obs["position"], s.nx, s.ny, n_sonars, decoding)
 
     return act
